@@ -1,0 +1,256 @@
+"""The ``jaxsph`` command line (``interfaces.md``).
+
+Exit codes: 0 success, 1 a check failed, 2 bad input or usage (one line naming
+what is wrong, no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """A user error: reported in one line with exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own usage errors: exit 2, one line
+        self.print_usage(sys.stderr)
+        raise UsageError(message)
+
+
+def _parse_set(items) -> dict:
+    """Parse ``--set NAME=VALUE`` items into parameter overrides."""
+    out = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise UsageError(f"--set expects NAME=VALUE, got {item!r}")
+        for cast in (int, float):
+            try:
+                out[name] = cast(value)
+                break
+            except ValueError:
+                continue
+        else:
+            out[name] = value
+    return out
+
+
+def _load_input(args):
+    """(state, params, info) from a case name or an IC file."""
+    from jaxsph import cases, io
+    from jaxsph.state import Params
+
+    overrides = _parse_set(getattr(args, "set", None))
+    if getattr(args, "ics", None):
+        if args.case:
+            raise UsageError("give a CASE or --ics FILE, not both")
+        state, meta = io.read_ics(args.ics)
+        fields = {f.name for f in Params.__dataclass_fields__.values()}
+        unknown = sorted(set(overrides) - fields)
+        if unknown:
+            raise UsageError(f"unknown parameter(s) for --set: {', '.join(unknown)}")
+        params = Params(dim=int(meta["dim"]), box=tuple(float(b) for b in meta["box"]),
+                        **overrides).check()
+        return state, params, None, meta
+    if not args.case:
+        raise UsageError("give a CASE (see `jaxsph cases`) or --ics FILE")
+    state, params, info = cases.build_ics(args.case, size=getattr(args, "size", "ci"),
+                                          units=getattr(args, "units", None), **overrides)
+    return state, params, info, {"units": getattr(info, "units", None)}
+
+
+def cmd_cases(args) -> int:
+    """List the built-in cases."""
+    from jaxsph import cases
+
+    rows = cases.list_cases()
+    print(f"{'case':10s} {'dim':>3s} {'N (ci)':>9s} {'N (full)':>9s} {'t_end':>7s}  description")
+    for r in rows:
+        print(f"{r['name']:10s} {r['dim']:3d} {r['n_ci']:9d} {r['n_full']:9d} "
+              f"{r['t_end']:7.3g}  {r['description']}")
+    return EXIT_OK
+
+
+def cmd_ics(args) -> int:
+    """Write a case's initial conditions as a SWIFT-format HDF5 file."""
+    from jaxsph import cases, io
+
+    state, params, info = cases.build_ics(args.case, size=args.size, units=args.units)
+    out = Path(args.output or f"{args.case}_{args.size}.hdf5")
+    io.write_ics(out, state, box=params.box, dim=params.dim, units=getattr(info, "units", None))
+    print(f"wrote {out} ({state.n} particles, dim {params.dim})")
+    return EXIT_OK
+
+
+def cmd_run(args) -> int:
+    """Run a case or an IC file with one engine, writing snapshots."""
+    from jaxsph import simulate
+
+    state, params, info, meta = _load_input(args)
+    if args.steps is None and args.t_end is None:
+        if info is None:
+            raise UsageError("an IC file needs --t-end T or --steps K")
+        args.t_end = info.t_end
+    result = simulate.run(
+        state, params, engine=args.engine, t_end=args.t_end, steps=args.steps, dt=args.dt,
+        threads=args.threads, mode=args.mode, snapshots=args.snapshots,
+        outdir=Path(args.output), units=meta.get("units"), progress=not args.quiet,
+    )
+    c = result.conservation
+    print(f"{result.n_steps} steps to t = {result.t:.6g} in {result.wall:.2f} s "
+          f"({args.engine} engine); energy drift {c['energy_drift']:.2e}, "
+          f"momentum change {c['momentum_change']:.2e}; snapshots in {args.output}")
+    return EXIT_OK
+
+
+def cmd_validate(args) -> int:
+    """Run cases to their end times and check them against the exact solutions."""
+    from jaxsph import validate
+
+    if args.all:
+        ok = validate.validate_all(Path(args.output), size=args.size, progress=not args.quiet,
+                                   results_md=Path(args.results) if args.results else None)
+        return EXIT_OK if ok else EXIT_CHECK_FAILED
+    if not args.case:
+        raise UsageError("give a CASE or --all")
+    report = validate.validate_case(args.case, engine=args.engine, size=args.size,
+                                    outdir=Path(args.output), threads=args.threads,
+                                    mode=args.mode, progress=not args.quiet)
+    print(report.summary())
+    return EXIT_OK if report.passed else EXIT_CHECK_FAILED
+
+
+def cmd_crosscheck(args) -> int:
+    """Step-by-step comparison of the C engine with the oracle."""
+    from jaxsph import crosscheck
+
+    state, params, info, _ = _load_input(args)
+    report = crosscheck.run(state, params, steps=args.steps, threads=args.threads,
+                            mode=args.mode, lockstep=not args.free, rtol=args.rtol,
+                            dt=args.dt, progress=not args.quiet)
+    if args.report:
+        report.write_json(args.report)
+    print(report.summary())
+    return EXIT_OK if report.passed else EXIT_CHECK_FAILED
+
+
+def cmd_tasks(args) -> int:
+    """One C-engine step with the task dump on, drawn as a per-thread timeline."""
+    from jaxsph import timeline
+
+    state, params, info, _ = _load_input(args)
+    out = Path(args.output)
+    stats = timeline.draw(state, params, out, threads=args.threads, mode=args.mode)
+    print(f"wrote {out}: {stats['ntasks']} tasks on {stats['threads']} threads, "
+          f"step {stats['wall'] * 1e3:.1f} ms, efficiency {stats['efficiency']:.0%}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every sub-command."""
+    p = _Parser(prog="jaxsph", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    def add_input(sp, ics=True):
+        sp.add_argument("case", nargs="?", help="built-in case (see `jaxsph cases`)")
+        if ics:
+            sp.add_argument("--ics", metavar="FILE", help="SWIFT-format initial conditions")
+        sp.add_argument("--size", choices=("ci", "full"), default="ci", help="case size")
+        sp.add_argument("--units", choices=("ism",), default=None,
+                        help="state the case in physical units (sedov_3d)")
+        sp.add_argument("--set", action="append", metavar="NAME=VALUE",
+                        help="override a run parameter (repeatable)")
+
+    def add_engine_opts(sp):
+        sp.add_argument("--threads", type=int, default=1, help="C engine threads")
+        sp.add_argument("--mode", choices=("symmetric", "deterministic"),
+                        default="symmetric", help="C engine interaction mode")
+        sp.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    sp = sub.add_parser("cases", help="list built-in cases, sizes, end times")
+    sp.set_defaults(func=cmd_cases)
+
+    sp = sub.add_parser("ics", help="write SWIFT-format initial conditions")
+    sp.add_argument("case")
+    sp.add_argument("--size", choices=("ci", "full"), default="ci")
+    sp.add_argument("--units", choices=("ism",), default=None)
+    sp.add_argument("-o", "--output", metavar="FILE")
+    sp.set_defaults(func=cmd_ics)
+
+    sp = sub.add_parser("run", help="run a case or IC file, writing snapshots")
+    add_input(sp)
+    sp.add_argument("--engine", choices=("jax", "c"), default="jax")
+    add_engine_opts(sp)
+    g = sp.add_mutually_exclusive_group()
+    g.add_argument("--t-end", type=float, default=None, help="end time")
+    g.add_argument("--steps", type=int, default=None, help="number of steps")
+    sp.add_argument("--dt", type=float, default=None, help="fixed time step")
+    sp.add_argument("--snapshots", type=int, default=2, help="snapshots incl. first and last")
+    sp.add_argument("-o", "--output", default="out", metavar="DIR")
+    sp.set_defaults(func=cmd_run)
+
+    sp = sub.add_parser("crosscheck", help="C engine against the oracle, step by step")
+    add_input(sp)
+    add_engine_opts(sp)
+    sp.add_argument("--steps", type=int, default=5)
+    g = sp.add_mutually_exclusive_group()
+    g.add_argument("--lockstep", action="store_true", default=True,
+                   help="give the C engine the oracle's state before every step (default)")
+    g.add_argument("--free", action="store_true", help="independent trajectories")
+    sp.add_argument("--rtol", type=float, default=1e-10)
+    sp.add_argument("--dt", type=float, default=None, help="fixed time step")
+    sp.add_argument("--report", metavar="FILE.json")
+    sp.set_defaults(func=cmd_crosscheck)
+
+    sp = sub.add_parser("validate", help="run a case and check it against the exact solution")
+    sp.add_argument("case", nargs="?")
+    sp.add_argument("--all", action="store_true", help="every case on both engines")
+    sp.add_argument("--engine", choices=("jax", "c"), default="jax")
+    sp.add_argument("--size", choices=("ci", "full"), default="ci")
+    add_engine_opts(sp)
+    sp.add_argument("-o", "--output", default="validation_out", metavar="DIR")
+    sp.add_argument("--results", metavar="FILE.md", help="with --all: write a results table")
+    sp.set_defaults(func=cmd_validate)
+
+    sp = sub.add_parser("tasks", help="draw one C-engine step's task timeline")
+    add_input(sp)
+    add_engine_opts(sp)
+    sp.add_argument("-o", "--output", default="timeline.png", metavar="FILE.png")
+    sp.set_defaults(func=cmd_tasks)
+    return p
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``jaxsph`` program."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "command", None):
+            parser.print_help()
+            return EXIT_USAGE
+        if getattr(args, "threads", 1) < 1:
+            raise UsageError(f"--threads is {args.threads}, must be >= 1")
+        return args.func(args)
+    except UsageError as exc:
+        print(f"jaxsph: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except (ValueError, KeyError, FileNotFoundError, OSError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"jaxsph: error: {msg}", file=sys.stderr)
+        return EXIT_USAGE
+    except RuntimeError as exc:  # a numerical failure of a run (e.g. h did not converge)
+        print(f"jaxsph: failed: {exc}", file=sys.stderr)
+        return EXIT_CHECK_FAILED
+    except KeyboardInterrupt:
+        print("jaxsph: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

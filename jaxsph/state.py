@@ -1,0 +1,226 @@
+"""Particle state, run parameters and error codes of the JAX oracle.
+
+`State` and `Params` are frozen dataclasses registered as JAX pytrees: every
+array and every float parameter is a leaf (so `jax.grad` reaches it without a
+recompile), while what fixes shapes or control flow (`dim`, `kernel`,
+`max_h_iterations`) is static metadata.
+
+Particle fields are spelled once here and used unchanged by the C engine
+(`struct part`), the HDF5 tables, reports and tests (see ``docs/conventions.md``).
+Between steps the state is *synchronised*: ``v`` and ``u`` are both the full and
+the predicted values (``equations.md`` §5 after kick2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+KERNELS = ("cubic_spline", "wendland_c2")
+
+#: Per-particle fields, in the order reports and comparisons list them.
+#: name -> (shape suffix, meaning)
+PARTICLE_FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
+    "id": ((), "unique particle id (int64)"),
+    "x": ((3,), "position, wrapped into [0, L) on the active axes"),
+    "v": ((3,), "velocity (full = predicted between steps)"),
+    "m": ((), "mass"),
+    "h": ((), "smoothing length (twice the kernel's standard deviation)"),
+    "u": ((), "specific internal energy"),
+    "rho": ((), "density, equations.md §2"),
+    "rho_dh": ((), "d rho / d h"),
+    "wcount": ((), "kernel number density n_i"),
+    "wcount_dh": ((), "d n_i / d h"),
+    "div_v": ((), "velocity divergence"),
+    "rot_v": ((3,), "velocity curl"),
+    "pressure": ((), "P = (gamma - 1) rho u"),
+    "soundspeed": ((), "c = sqrt(gamma P / rho)"),
+    "f_gradh": ((), "grad-h term f_i, equations.md §3"),
+    "balsara": ((), "Balsara-weighted viscosity alpha B_i"),
+    "a_hydro": ((3,), "hydrodynamic acceleration"),
+    "u_dt": ((), "du/dt"),
+    "h_dt": ((), "dh/dt"),
+    "v_sig": ((), "maximal signal velocity"),
+}
+
+#: Fields a user supplies in initial conditions; the rest are derived.
+IC_FIELDS = ("id", "x", "v", "m", "h", "u")
+#: Derived fields, computed by the density and force loops.
+DERIVED_FIELDS = tuple(k for k in PARTICLE_FIELDS if k not in IC_FIELDS)
+
+
+class ErrorCode(enum.IntFlag):
+    """Bit mask of conditions a jitted call records instead of losing data."""
+
+    NONE = 0
+    CELL_OVERFLOW = 1
+    NEIGHBOUR_OVERFLOW = 2
+    H_EXCEEDS_SEARCH_RADIUS = 4
+    H_UNCONVERGED = 8
+    NONFINITE = 16
+
+
+def _register(cls, meta: tuple[str, ...]):
+    data = [f.name for f in dataclasses.fields(cls) if f.name not in meta]
+    jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=list(meta))
+    return cls
+
+
+@dataclasses.dataclass(frozen=True)
+class State:
+    """All particles at one synchronised time.
+
+    Arrays have shape ``(N,)`` or ``(N, 3)`` (see `PARTICLE_FIELDS`); ``t`` and
+    ``dt`` are scalars: the time, and the CFL/h-change step the state asks for
+    next (``equations.md`` §5.6, before clamping to ``t_end``). ``error`` is an
+    `ErrorCode` bit mask (int32 scalar).
+    """
+
+    id: Any
+    x: Any
+    v: Any
+    m: Any
+    h: Any
+    u: Any
+    rho: Any
+    rho_dh: Any
+    wcount: Any
+    wcount_dh: Any
+    div_v: Any
+    rot_v: Any
+    pressure: Any
+    soundspeed: Any
+    f_gradh: Any
+    balsara: Any
+    a_hydro: Any
+    u_dt: Any
+    h_dt: Any
+    v_sig: Any
+    t: Any
+    dt: Any
+    error: Any
+
+    @property
+    def n(self) -> int:
+        """Number of particles."""
+        return int(self.x.shape[0])
+
+    def replace(self, **changes) -> "State":
+        """Return a copy with the given fields replaced."""
+        return dataclasses.replace(self, **changes)
+
+    def to_numpy(self) -> dict[str, np.ndarray]:
+        """Return every particle field (and ``t``, ``dt``) as numpy arrays."""
+        out = {k: np.asarray(getattr(self, k)) for k in PARTICLE_FIELDS}
+        out["t"] = np.asarray(self.t)
+        out["dt"] = np.asarray(self.dt)
+        return out
+
+    @classmethod
+    def from_arrays(cls, x, v, m, h, u, id=None, t=0.0, **derived) -> "State":  # noqa: A002
+        """Build a state from initial-condition arrays; derived fields start at 0.
+
+        Parameters
+        ----------
+        x, v : array_like, shape (N, 3)
+            Positions and velocities.
+        m, h, u : array_like, shape (N,)
+            Masses, smoothing lengths and specific internal energies.
+        id : array_like of int, shape (N,), optional
+            Particle ids; ``0 .. N-1`` when omitted.
+        t : float
+            Time of the state.
+        **derived : array_like
+            Optional values for derived fields (e.g. ``a_hydro`` for a restart).
+        """
+        x = jnp.asarray(x, dtype=jnp.float64)
+        n = x.shape[0]
+        zeros = jnp.zeros(n, dtype=jnp.float64)
+        zeros3 = jnp.zeros((n, 3), dtype=jnp.float64)
+        fields = dict(
+            id=jnp.asarray(np.arange(n) if id is None else id, dtype=jnp.int64),
+            x=x,
+            v=jnp.asarray(v, dtype=jnp.float64),
+            m=jnp.asarray(m, dtype=jnp.float64),
+            h=jnp.asarray(h, dtype=jnp.float64),
+            u=jnp.asarray(u, dtype=jnp.float64),
+        )
+        for name in DERIVED_FIELDS:
+            shape = PARTICLE_FIELDS[name][0]
+            default = zeros3 if shape == (3,) else zeros
+            fields[name] = jnp.asarray(derived.pop(name, default), dtype=jnp.float64)
+        if derived:
+            raise TypeError(f"unknown field(s): {', '.join(sorted(derived))}")
+        return cls(
+            **fields,
+            t=jnp.asarray(t, dtype=jnp.float64),
+            dt=jnp.asarray(jnp.inf, dtype=jnp.float64),
+            error=jnp.asarray(0, dtype=jnp.int32),
+        )
+
+
+_register(State, meta=())
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """Run parameters (``equations.md`` §0 defaults).
+
+    Float parameters are pytree leaves (differentiable); ``dim``, ``kernel`` and
+    ``max_h_iterations`` are static (changing them recompiles).
+    """
+
+    dim: int = 3
+    box: Any = (1.0, 1.0, 1.0)
+    kernel: str = "cubic_spline"
+    eta: Any = 1.2348
+    h_tolerance: Any = 1e-12
+    max_h_iterations: int = 50
+    h_min: Any = 0.0
+    h_max: Any = float("inf")
+    gamma: Any = 5.0 / 3.0
+    alpha: Any = 0.8
+    cfl: Any = 0.1
+    max_volume_change: Any = 1.4
+    dt_max: Any = float("inf")
+
+    def replace(self, **changes) -> "Params":
+        """Return a copy with the given parameters replaced."""
+        return dataclasses.replace(self, **changes)
+
+    def check(self) -> "Params":
+        """Validate the parameters, raising ValueError naming the offending one."""
+        if self.dim not in (1, 2, 3):
+            raise ValueError(f"dim is {self.dim}, must be 1, 2 or 3")
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel is {self.kernel!r}, must be one of {', '.join(KERNELS)}")
+        box = np.asarray(self.box, dtype=float)
+        if box.shape != (3,) or not np.all(np.isfinite(box)) or np.any(box <= 0):
+            raise ValueError(f"box is {box.tolist()}, must be 3 finite positive sides")
+        for name, low in (("eta", 0.0), ("gamma", 1.0), ("cfl", 0.0), ("h_tolerance", 0.0),
+                          ("max_volume_change", 1.0), ("dt_max", 0.0)):
+            val = float(getattr(self, name))
+            if not val > low:
+                raise ValueError(f"{name} is {val}, must be > {low}")
+        if not float(self.alpha) >= 0.0:
+            raise ValueError(f"alpha is {float(self.alpha)}, must be >= 0")
+        if not 0.0 <= float(self.h_min) < float(self.h_max):
+            raise ValueError(f"h_min, h_max are {float(self.h_min)}, {float(self.h_max)}: "
+                             "need 0 <= h_min < h_max")
+        if int(self.max_h_iterations) < 1:
+            raise ValueError(f"max_h_iterations is {self.max_h_iterations}, must be >= 1")
+        return self
+
+    @property
+    def float_names(self) -> tuple[str, ...]:
+        """Names of the differentiable float parameters."""
+        return ("eta", "h_tolerance", "h_min", "h_max", "gamma", "alpha", "cfl",
+                "max_volume_change", "dt_max")
+
+
+_register(Params, meta=("dim", "kernel", "max_h_iterations"))

@@ -1,0 +1,101 @@
+"""Gate rows and the one table of gate thresholds (``validation/thresholds.toml``).
+
+A gate is a named comparison of a measured number with a threshold. Every gate
+of a case is evaluated and reported, passed or not (Athena++'s ``analyze``
+without the bool that drops the numbers).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+THRESHOLDS_FILE = "thresholds.toml"
+
+
+@dataclasses.dataclass(frozen=True)
+class Gate:
+    """One gate result.
+
+    Attributes
+    ----------
+    name : str
+        Gate name, e.g. ``l1_rho`` or ``shock_position``.
+    measured : float
+        The measured value.
+    threshold : float
+        The bound it is compared with.
+    op : str
+        ``"<="`` (measured must not exceed the threshold) or ``">="``.
+    unit : str
+        Unit of measured and threshold ("" for dimensionless).
+    description : str
+        What is measured, in words.
+    """
+
+    name: str
+    measured: float
+    threshold: float
+    op: str = "<="
+    unit: str = ""
+    description: str = ""
+
+    @property
+    def passed(self) -> bool:
+        """Whether the gate passes (a NaN measurement fails)."""
+        if not math.isfinite(self.measured):
+            return False
+        if self.op == "<=":
+            return self.measured <= self.threshold
+        if self.op == ">=":
+            return self.measured >= self.threshold
+        raise ValueError(f"unknown gate operator {self.op!r}")
+
+
+def thresholds_path() -> Path:
+    """Locate ``thresholds.toml``: installed beside the package, else in the repository."""
+    here = Path(__file__).resolve().parent.parent
+    for candidate in (here / THRESHOLDS_FILE, here.parent / "validation" / THRESHOLDS_FILE):
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(
+        f"{THRESHOLDS_FILE} not found beside the jaxsph package or in validation/; "
+        "reinstall with `pip install .`"
+    )
+
+
+def load_thresholds(case: str, engine: str = "jax", size: str = "ci") -> dict[str, float]:
+    """Thresholds of one case, with engine- or size-specific overrides applied.
+
+    Parameters
+    ----------
+    case : str
+        Case name (``sod_1d`` ...).
+    engine : {"jax", "c"}
+        Engine; ``[case.c]`` tables override ``[case]`` entries.
+    size : {"ci", "full"}
+        Size; ``[case.full]`` tables override for the full size.
+
+    Returns
+    -------
+    dict
+        Gate name -> threshold.
+    """
+    with open(thresholds_path(), "rb") as f:
+        table = tomllib.load(f)
+    if case not in table:
+        raise KeyError(f"no thresholds for case {case!r} in {thresholds_path()}")
+    entry = dict(table[case])
+    nested = {k: entry.pop(k) for k in list(entry) if isinstance(entry[k], dict)}
+    out = {k: float(v) for k, v in entry.items()}
+    for key in (size, engine, f"{size}_{engine}"):
+        if key in nested:
+            out.update({k: float(v) for k, v in nested[key].items()})
+    return out

@@ -1,0 +1,191 @@
+/**
+ * @file refsph.h
+ * @brief Public C API of the refsph task-based SPH engine (the only public header).
+ *
+ * The engine implements SWIFT's Minimal SPH (equations.md) on a cell grid with
+ * tasks, dependencies and conflicts (engine-c.md). All functions that can fail
+ * return an int status (REFSPH_OK = 0 on success) and keep a message that
+ * refsph_errmsg() returns; none calls exit(), abort() or prints.
+ *
+ * Field names are those of docs/conventions.md and jaxsph/state.py:
+ * id x v m h u rho rho_dh wcount wcount_dh div_v rot_v pressure soundspeed
+ * f_gradh balsara a_hydro u_dt h_dt v_sig.
+ */
+#ifndef REFSPH_H
+#define REFSPH_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/** Status codes. */
+enum refsph_status {
+  REFSPH_OK = 0,      /*!< success */
+  REFSPH_EINVAL = 1,  /*!< invalid argument or input data */
+  REFSPH_ENOMEM = 2,  /*!< allocation failed */
+  REFSPH_EIO = 3,     /*!< file input/output failed */
+  REFSPH_ETHREAD = 4, /*!< a thread could not be created */
+  REFSPH_ENOCONV = 5, /*!< the smoothing-length solve did not converge */
+};
+
+/** Interaction modes (engine-c.md "Two interaction modes"). */
+enum refsph_mode {
+  REFSPH_MODE_SYMMETRIC = 0,     /*!< pair tasks update both cells (Newton's 3rd law) */
+  REFSPH_MODE_DETERMINISTIC = 1, /*!< each cell writes only its own particles; bitwise reproducible */
+};
+
+/** Kernels (equations.md §1). */
+enum refsph_kernel {
+  REFSPH_KERNEL_CUBIC_SPLINE = 0,
+  REFSPH_KERNEL_WENDLAND_C2 = 1,
+};
+
+/** Run parameters; fill with refsph_params_default() then override. */
+struct refsph_params {
+  int dim;                  /*!< 1, 2 or 3 */
+  double box[3];            /*!< periodic box sides; unused axes still > 0 */
+  int kernel;               /*!< enum refsph_kernel */
+  double eta;               /*!< resolution eta (default 1.2348) */
+  double h_tolerance;       /*!< relative Newton stop (default 1e-12) */
+  int max_h_iterations;     /*!< default 50 */
+  double h_min;             /*!< default 0 */
+  double h_max;             /*!< default +inf */
+  double gamma;             /*!< adiabatic index (default 5/3) */
+  double alpha;             /*!< viscosity alpha (default 0.8) */
+  double cfl;               /*!< default 0.1 */
+  double max_volume_change; /*!< default 1.4 */
+  double dt_max;            /*!< default +inf */
+  int threads;              /*!< worker threads incl. the caller, >= 1 */
+  int mode;                 /*!< enum refsph_mode */
+  int chaos;                /*!< nonzero: random ready-task choice and stealing (testing) */
+  uint64_t chaos_seed;      /*!< seed of the chaos random streams */
+  int max_parts_per_cell;   /*!< leaf size (default 400) */
+  int task_dump;            /*!< nonzero: record every task's start/end/thread */
+};
+
+/** Opaque engine. */
+struct refsph_engine;
+
+/** One record of the task dump. */
+struct refsph_task_record {
+  int type;        /*!< task type index; name from refsph_task_type_name() */
+  int subtype;     /*!< 0 none, 1 density, 2 force */
+  int thread;      /*!< thread that ran it */
+  int ci, cj;      /*!< cell indices (cj = -1 for a single-cell task) */
+  int task_id;     /*!< index of the task in the graph */
+  double tic, toc; /*!< start and end, seconds since the step began */
+};
+
+/** Per-step timings and counters (engine-c.md "Instrumentation"). */
+struct refsph_step_stats {
+  double wall;           /*!< whole step, s */
+  double tasked;         /*!< wall time inside the task phases, s */
+  double untasked;       /*!< wall time in threadpool/serial phases, s */
+  double sched_overhead; /*!< summed time threads spent obtaining tasks, s */
+  double busy[64];       /*!< per-thread time spent running tasks, s (first `threads`) */
+  int threads;           /*!< number of threads */
+  int ntasks;            /*!< tasks run in the step */
+  int ntasks_by_type[16];/*!< tasks run, per type */
+  int rebuilt;           /*!< nonzero if the cells and graph were rebuilt */
+  int h_iterations;      /*!< density re-summations of the h solve (max over cells) */
+};
+
+/** @brief Fill @p p with the spec's defaults (3D unit box, 1 thread, symmetric). */
+void refsph_params_default(struct refsph_params *p);
+
+/**
+ * @brief Create an engine from particle arrays (copied) and parameters.
+ * @param p parameters (validated: names the bad one on error)
+ * @param n number of particles (>= 1)
+ * @param id unique ids, x,v (n*3, row-major), m,h,u (n); validated per particle
+ * @param out receives the engine, or NULL on failure
+ * @param errbuf,errlen receive the message on failure (may be NULL/0)
+ * @return REFSPH_OK or an error code
+ *
+ * The engine is created *uninitialised*: derived fields are 0 until
+ * refsph_engine_initialise() (density + ghost + force at t, equations.md §5).
+ */
+int refsph_engine_create(const struct refsph_params *p, size_t n, const int64_t *id,
+                         const double *x, const double *v, const double *m,
+                         const double *h, const double *u, struct refsph_engine **out,
+                         char *errbuf, size_t errlen);
+
+/** @brief Free an engine; accepts NULL. */
+void refsph_engine_destroy(struct refsph_engine *e);
+
+/** @brief Last error message of @p e ("" if none). */
+const char *refsph_errmsg(const struct refsph_engine *e);
+
+/** @brief Density + ghost + prepare force + force at the current time. */
+int refsph_engine_initialise(struct refsph_engine *e);
+
+/**
+ * @brief One KDK step (equations.md §5).
+ * @param dt the step; <= 0 means take the CFL step the state asks for (refsph_engine_dt)
+ */
+int refsph_engine_step(struct refsph_engine *e, double dt);
+
+/** @brief Time step the current state asks for (equations.md §5.6, without t_end). */
+double refsph_engine_dt(const struct refsph_engine *e);
+/** @brief Current time. */
+double refsph_engine_time(const struct refsph_engine *e);
+/** @brief Set the current time. */
+void refsph_engine_set_time(struct refsph_engine *e, double t);
+/** @brief Number of particles. */
+size_t refsph_engine_count(const struct refsph_engine *e);
+
+/**
+ * @brief Copy a field out, in the engine's *input* order (by creation index).
+ * @param name a field name of the list above ("id" is returned as doubles)
+ * @param out n or n*3 doubles
+ */
+int refsph_engine_get_field(const struct refsph_engine *e, const char *name, double *out);
+
+/**
+ * @brief Overwrite a field (input order); values are validated like at creation.
+ * Used by lockstep checks to give the engine the oracle's state. Setting x or h
+ * may trigger a rebuild at the next step.
+ */
+int refsph_engine_set_field(struct refsph_engine *e, const char *name, const double *in);
+
+/** @brief Number of components of field @p name (1 or 3), 0 if unknown. */
+int refsph_field_components(const char *name);
+
+/** @brief Statistics of the last step. */
+int refsph_engine_stats(const struct refsph_engine *e, struct refsph_step_stats *out);
+
+/** @brief Number of task records of the last step (task_dump on). */
+size_t refsph_engine_task_dump_count(const struct refsph_engine *e);
+/** @brief Copy the task records of the last step into @p out (count entries). */
+int refsph_engine_task_dump(const struct refsph_engine *e, struct refsph_task_record *out,
+                            size_t count);
+/** @brief Printable name of task type @p type (NULL if out of range). */
+const char *refsph_task_type_name(int type);
+/** @brief Number of task types. */
+int refsph_task_type_count(void);
+
+/**
+ * @brief Dependency and conflict lists of the current task graph (for tests).
+ * @param deps_out receives pairs (a, b): task b waits for task a; may be NULL to count
+ * @param ndeps in: capacity in pairs; out: number of pairs
+ */
+int refsph_engine_task_graph(const struct refsph_engine *e, int *deps_out, size_t *ndeps);
+
+/**
+ * @brief Phase-by-phase entry points for localising a disagreement (crosscheck).
+ * Each runs one phase on the current state, as inside refsph_engine_step.
+ */
+int refsph_engine_kick1(struct refsph_engine *e, double dt);      /*!< first half kick (dt/2 applied) */
+int refsph_engine_drift(struct refsph_engine *e, double dt);      /*!< drift + predict */
+int refsph_engine_density(struct refsph_engine *e);                /*!< density + ghost + prepare */
+int refsph_engine_force(struct refsph_engine *e);                  /*!< force + end force */
+int refsph_engine_kick2(struct refsph_engine *e, double dt);      /*!< second half kick + P, c, v_sig; t += dt */
+int refsph_engine_timestep(struct refsph_engine *e);               /*!< recompute dt */
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* REFSPH_H */
