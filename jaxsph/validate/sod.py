@@ -95,9 +95,9 @@ def measure(final: dict, prob: SodProblem) -> dict:
     w = window(final, prob)
     star = star_state(prob.left, prob.right, prob.gamma)
     t = prob.t
-    x_tail = star["tail_left"] * t
+    x_tail = star["speed_left_tail"] * t
     x_contact = star["v_star"] * t
-    x_shock = star["shock_right"] * t
+    x_shock = star["shock_speed_right"] * t
     h_med = float(np.median(w["h"]))
     margin = PLATEAU_MARGIN_H * h_med
     left_plateau = (w["x"] > x_tail + margin) & (w["x"] < x_contact - margin)
