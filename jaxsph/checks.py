@@ -1,0 +1,242 @@
+"""Input checks shared by the HDF5 reader, the built-in cases, the CLI and the engines.
+
+Every check raises `InputError` (a ``ValueError``) with a one-line message that
+names the field, the particle id and the value, in the words of
+``docs/conventions.md`` "Bad input" (``h of particle 17 is -0.1, must be > 0``);
+the C engine prints the same words. Vector components are named ``x[0]`` ...
+``v[2]``, as the C reader names them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+KERNELS = ("cubic_spline", "wendland_c2")
+
+#: gamma_K = H/h per kernel and dimension, equations.md §1 (exact square roots;
+#: SWIFT's float literals are these rounded to 7 digits).
+KERNEL_GAMMA: dict[str, tuple[float, float, float]] = {
+    "cubic_spline": (math.sqrt(3.0), math.sqrt(98.0 / 31.0), math.sqrt(10.0 / 3.0)),
+    "wendland_c2": (math.sqrt(21.0 / 8.0), math.sqrt(18.0 / 5.0), math.sqrt(15.0 / 4.0)),
+}
+
+_AXES = ("x", "y", "z")
+_FIX_DTYPE = ("convert with np.asarray(..., dtype=np.float64) and enable 64-bit JAX "
+              "with jax.config.update('jax_enable_x64', True)")
+
+
+class InputError(ValueError):
+    """Bad input: a ``ValueError`` that also records what it is about.
+
+    Attributes
+    ----------
+    field : str or None
+        The particle field (``x v m h u id``) or parameter concerned.
+    particle_id : int or None
+        The id of the offending particle, where there is one.
+    """
+
+    def __init__(self, message: str, field: str | None = None, particle_id: int | None = None):
+        super().__init__(message)
+        self.field = field
+        self.particle_id = particle_id
+
+
+def fmt(value) -> str:
+    """Format a number for a message: shortest round-trip repr, ``2`` for ``2.0``."""
+    val = float(value)
+    if val.is_integer() and abs(val) < 1e16:
+        return str(int(val))
+    return repr(val)
+
+
+def kernel_gamma(dim: int, kernel: str) -> float:
+    """Return gamma_K = H/h for a kernel in ``dim`` dimensions (equations.md §1).
+
+    Same signature and values as ``jaxsph.kernels.kernel_gamma`` (a test compares
+    them); kept here so that the checks need no JAX.
+
+    Parameters
+    ----------
+    dim : int
+        1, 2 or 3.
+    kernel : str
+        One of `KERNELS`.
+
+    Returns
+    -------
+    float
+        The ratio of the kernel's support radius to the smoothing length.
+    """
+    check_kernel(kernel)
+    check_dim(dim)
+    return KERNEL_GAMMA[kernel][dim - 1]
+
+
+def check_dim(dim) -> int:
+    """Return ``dim`` as an int, raising `InputError` unless it is 1, 2 or 3."""
+    if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim not in (1, 2, 3):
+        raise InputError(f"dim is {dim!r}, must be 1, 2 or 3", field="dim")
+    return int(dim)
+
+
+def check_kernel(kernel) -> str:
+    """Return ``kernel``, raising `InputError` unless it is one of `KERNELS`."""
+    if kernel not in KERNELS:
+        raise InputError(f"kernel is {kernel!r}, must be one of {', '.join(KERNELS)}",
+                         field="kernel")
+    return kernel
+
+
+def check_box(box) -> np.ndarray:
+    """Return the box as a float64 array of 3 sides, raising `InputError` if it is not.
+
+    Parameters
+    ----------
+    box : array_like, shape (3,)
+        Side lengths; all must be finite and > 0 (the unused sides of a 1D or 2D
+        box too).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        The sides.
+    """
+    try:
+        arr = np.asarray(box, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"box is {box!r}, must be 3 finite positive sides", field="box") from None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise InputError(f"box is {arr.tolist()}, must be 3 finite positive sides", field="box")
+    return arr
+
+
+def is_concrete(*arrays) -> bool:
+    """Whether all arrays hold values (not JAX tracers), so that values can be checked."""
+    try:
+        import jax
+    except ImportError:  # pragma: no cover - jax is a dependency
+        return True
+    return not any(isinstance(a, jax.core.Tracer) for a in arrays)
+
+
+def _first(bad: np.ndarray) -> int:
+    return int(np.flatnonzero(bad)[0])
+
+
+def _shape_dtype(name: str, arr: np.ndarray, shape: tuple[int, ...], float_field: bool) -> None:
+    want = "(N, 3)" if len(shape) == 2 else "(N,)"
+    if arr.shape != shape:
+        raise InputError(f"{name} has shape {arr.shape}, must be {want} = {shape}", field=name)
+    if float_field:
+        if arr.dtype != np.float64:
+            raise InputError(f"{name} has dtype {arr.dtype}, must be float64: {_FIX_DTYPE}",
+                             field=name)
+    elif not np.issubdtype(arr.dtype, np.integer):
+        raise InputError(f"{name} has dtype {arr.dtype}, must be an integer type (int64)",
+                         field=name)
+
+
+def check_particles(x, v, m, h, u, ids, box, dim, kernel: str = "cubic_spline") -> None:
+    """Check initial-condition arrays; raise `InputError` naming the first problem.
+
+    In order: shapes and dtypes (float64 only, integer ids), N > 0, finite x, v,
+    m, h, u, then ``m > 0``, ``h > 0``, ``u >= 0``, ids ``>= 0``, zero
+    components at and beyond ``dim``, positions in ``[0, L)`` on the active
+    axes, search radius ``gamma_K h < L/2`` on the active axes
+    (``docs/conventions.md`` "Neighbours"), unique ids. The first offending
+    particle in array order is named by its id.
+
+    Parameters
+    ----------
+    x, v : array_like, shape (N, 3)
+        Positions and velocities (float64).
+    m, h, u : array_like, shape (N,)
+        Masses, smoothing lengths, specific internal energies (float64).
+    ids : array_like of int, shape (N,)
+        Particle ids.
+    box : array_like, shape (3,)
+        Periodic box sides.
+    dim : int
+        Number of active axes, 1, 2 or 3.
+    kernel : str
+        Kernel name, for gamma_K.
+    """
+    dim = check_dim(dim)
+    check_kernel(kernel)
+    box = check_box(box)
+    arrays = {k: np.asarray(a) for k, a in
+              (("x", x), ("v", v), ("m", m), ("h", h), ("u", u), ("id", ids))}
+    xa = arrays["x"]
+    if xa.ndim != 2 or xa.shape[1:] != (3,):
+        raise InputError(f"x has shape {xa.shape}, must be (N, 3)", field="x")
+    n = xa.shape[0]
+    for name, arr in arrays.items():
+        shape = (n, 3) if name in ("x", "v") else (n,)
+        _shape_dtype(name, arr, shape, float_field=(name != "id"))
+    if n == 0:
+        raise InputError("no particles (N = 0), need at least one", field="x")
+    ids = arrays["id"]
+
+    for name in ("x", "v", "m", "h", "u"):
+        arr = arrays[name]
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            if arr.ndim == 2:
+                i, k = np.argwhere(bad)[0]
+                comp = f"{name}[{k}]"
+                raise InputError(f"{comp} of particle {ids[i]} is {fmt(arr[i, k])}, must be finite",
+                                 field=name, particle_id=int(ids[i]))
+            i = _first(bad)
+            raise InputError(f"{name} of particle {ids[i]} is {fmt(arr[i])}, must be finite",
+                             field=name, particle_id=int(ids[i]))
+
+    for name, bad, rule in (("m", arrays["m"] <= 0, "> 0"), ("h", arrays["h"] <= 0, "> 0"),
+                            ("u", arrays["u"] < 0, ">= 0")):
+        if bad.any():
+            i = _first(bad)
+            raise InputError(f"{name} of particle {ids[i]} is {fmt(arrays[name][i])}, "
+                             f"must be {rule}", field=name, particle_id=int(ids[i]))
+    if (ids < 0).any():
+        i = _first(ids < 0)
+        raise InputError(f"id of particle {ids[i]} is {ids[i]}, must be >= 0", field="id",
+                         particle_id=int(ids[i]))
+
+    for name in ("x", "v"):
+        arr = arrays[name]
+        bad = arr[:, dim:] != 0
+        if bad.any():
+            i, k = np.argwhere(bad)[0]
+            k += dim
+            comp = f"{name}[{k}]"
+            raise InputError(f"Dimension is {dim} but particle {ids[i]} has {comp} = "
+                             f"{fmt(arr[i, k])}, must be 0", field=name, particle_id=int(ids[i]))
+
+    xa = arrays["x"]
+    for k in range(dim):
+        bad = (xa[:, k] < 0) | (xa[:, k] >= box[k])
+        if bad.any():
+            i = _first(bad)
+            raise InputError(f"x[{k}] of particle {ids[i]} is {fmt(xa[i, k])}, must be in "
+                             f"[0, {fmt(box[k])})", field="x", particle_id=int(ids[i]))
+
+    gamma_k = KERNEL_GAMMA[kernel][dim - 1]
+    half = float(np.min(box[:dim])) / 2.0
+    k_min = int(np.argmin(box[:dim]))
+    bad = gamma_k * arrays["h"] >= half
+    if bad.any():
+        i = _first(bad)
+        raise InputError(f"h of particle {ids[i]} is {fmt(arrays['h'][i])}, must be < "
+                         f"{half / gamma_k:.6g} (search radius gamma_K h = "
+                         f"{gamma_k * arrays['h'][i]:.6g} must be < L/2 = {fmt(half)} on axis "
+                         f"{_AXES[k_min]})", field="h", particle_id=int(ids[i]))
+
+    uniq, counts = np.unique(ids, return_counts=True)
+    if (counts > 1).any():
+        dup = uniq[_first(counts > 1)]
+        where = np.flatnonzero(ids == dup)
+        shown = ", ".join(str(j) for j in where[:4]) + (", ..." if where.size > 4 else "")
+        raise InputError(f"id {dup} is used by {where.size} particles (at indices {shown}), "
+                         "ids must be unique", field="id", particle_id=int(dup))

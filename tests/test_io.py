@@ -1,0 +1,592 @@
+"""SWIFT-format HDF5 I/O: round trips, SWIFT and swiftsimio compatibility, bad files."""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import glob  # noqa: E402
+import os  # noqa: E402
+import subprocess  # noqa: E402
+
+import h5py  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from jaxsph import cases, io, units  # noqa: E402
+from jaxsph.state import DERIVED_FIELDS, PARTICLE_FIELDS, Params, State  # noqa: E402
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: swiftsimio rounds each unit to 5 significant figures (metadata/unit/unit_types.py).
+RTOL_SWIFTSIMIO_UNITS = 1e-5
+
+
+def small_state(n=30, dim=3, seed=0, derived=True):
+    """A valid state with every field set to distinct values."""
+    rng = np.random.default_rng(seed)
+    box = np.array([1.0, 0.5, 2.0])
+    x = rng.random((n, 3)) * box
+    v = rng.normal(size=(n, 3))
+    x[:, dim:] = 0.0
+    v[:, dim:] = 0.0
+    fields = {}
+    if derived:
+        for name in DERIVED_FIELDS:
+            shape = (n,) + PARTICLE_FIELDS[name][0]
+            fields[name] = rng.random(shape) + 0.1
+    ids = rng.permutation(10 * n)[:n].astype(np.int64) + 1
+    state = State.from_arrays(x, v, rng.random(n) + 0.5, rng.random(n) * 0.05 + 0.01,
+                              rng.random(n) * 3, id=ids, t=0.125, **fields)
+    state = state.replace(dt=jnp.asarray(3.5e-4), error=jnp.asarray(4, dtype=jnp.int32))
+    return state, Params(dim=dim, box=tuple(box), alpha=0.5, h_max=0.2)
+
+
+def assert_fields_equal(a, b, names):
+    for name in names:
+        aa, bb = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+        assert aa.dtype == bb.dtype, name
+        np.testing.assert_array_equal(aa, bb, err_msg=name)
+
+
+# --------------------------------------------------------------------------- table
+
+
+def test_table_covers_every_particle_field_once():
+    fields = [r.field for r in io.HDF5_FIELDS]
+    assert len(fields) == len(set(fields))
+    assert set(fields) == set(PARTICLE_FIELDS) | {"entropy"}
+    datasets = [r.dataset for r in io.HDF5_FIELDS]
+    assert len(datasets) == len(set(datasets))
+    ic = {r.field: r.ic_dataset for r in io.HDF5_FIELDS if r.ic_dataset}
+    assert ic == {"x": "Coordinates", "v": "Velocities", "m": "Masses", "h": "SmoothingLength",
+                  "u": "InternalEnergy", "id": "ParticleIDs"}
+
+
+def test_table_formats_md_names():
+    names = {r.field: r.dataset for r in io.HDF5_FIELDS}
+    assert names["h"] == "SmoothingLengths" and names["u"] == "InternalEnergies"
+    assert names["rho"] == "Densities" and names["pressure"] == "Pressures"
+    assert names["entropy"] == "Entropies" and names["a_hydro"] == "Accelerations"
+    assert names["u_dt"] == "InternalEnergyRates" and names["h_dt"] == "SmoothingLengthRates"
+    assert names["v_sig"] == "SignalVelocities"
+
+
+def test_entropy_exponents_follow_gamma():
+    row = next(r for r in io.HDF5_FIELDS if r.field == "entropy")
+    assert row.unit_exponents(5 / 3) == pytest.approx((-2 / 3, 4.0, -2.0, 0.0, 0.0))
+    assert row.unit_exponents(1.4) == pytest.approx((-0.4, 3.2, -2.0, 0.0, 0.0))
+
+
+def _find_refsph():
+    env = os.environ.get("JAXSPH_REFSPH_BIN")
+    if env:
+        return env
+    cand = os.path.join(REPO, "jaxsph", "bin", "refsph")
+    if os.path.isfile(cand):
+        return cand
+    found = sorted(p for p in glob.glob(os.path.join(REPO, "build", "**", "refsph"), recursive=True)
+                   if os.path.isfile(p) and os.access(p, os.X_OK))
+    return found[0] if found else None
+
+
+def test_table_matches_c_engine():
+    exe = _find_refsph()
+    if exe is None:
+        pytest.skip("refsph not built: set JAXSPH_REFSPH_BIN or build it (jaxsph/bin/refsph, "
+                    "build/**/refsph) to compare the C engine's HDF5 table")
+    proc = subprocess.run([exe, "--list-fields"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, f"{exe} --list-fields failed: {proc.stderr.strip()}"
+    c_rows = {}
+    for line in proc.stdout.splitlines():
+        parts = line.split()
+        if not parts or parts[0].startswith("#"):
+            continue
+        assert len(parts) == 7, f"bad line from refsph --list-fields: {line!r}"
+        c_rows[parts[1]] = (parts[0], tuple(float(p) for p in parts[2:]))
+    py_rows = {r.dataset: (r.field, r.unit_exponents(5 / 3)) for r in io.HDF5_FIELDS}
+    assert sorted(c_rows) == sorted(py_rows), "datasets differ between C and Python tables"
+    for ds, (field, exps) in py_rows.items():
+        assert c_rows[ds][0] == field, f"{ds}: field {c_rows[ds][0]!r} in C, {field!r} in Python"
+        np.testing.assert_allclose(c_rows[ds][1], exps, atol=1e-6, err_msg=ds)
+
+
+def test_list_fields_lines():
+    lines = io.list_fields()
+    assert len(lines) == len(io.HDF5_FIELDS)
+    assert lines[0] == "x Coordinates 0 1 0 0 0"
+
+
+def test_snapshot_path():
+    assert io.snapshot_path("out", 7) == os.path.join("out", "snapshot_0007.hdf5")
+    assert io.snapshot_path("out", 12345, base="sod") == os.path.join("out", "sod_12345.hdf5")
+    with pytest.raises(ValueError, match="snapshot index"):
+        io.snapshot_path("out", -1)
+
+
+# --------------------------------------------------------------------------- round trips
+
+
+@pytest.mark.parametrize("name", ["sod_1d", "sod_2d", "sedov_3d"])
+def test_ics_round_trip(tmp_path, name):
+    state, params, info = cases.build_ics(name)
+    path = tmp_path / "ics.hdf5"
+    io.write_ics(path, state, params.box, params.dim)
+    back, meta = io.read_ics(path)
+    assert_fields_equal(state, back, ["x", "v", "m", "h", "u", "id"])
+    np.testing.assert_array_equal(meta["box"], params.box)
+    assert meta["dim"] == params.dim
+    assert meta["units"] == units.CGS
+    assert meta["time"] == 0.0
+    with h5py.File(path) as f:  # SWIFT's singular IC names
+        assert {"SmoothingLength", "InternalEnergy"} <= set(f["PartType0"])
+        assert f["PartType0/ParticleIDs"].dtype == np.uint64
+        assert f["Header"].attrs["Flag_Entropy_ICs"][0] == 0
+
+
+def test_ics_round_trip_units(tmp_path):
+    state, params, info = cases.build_ics("sedov_3d", units="ism")
+    io.write_ics(tmp_path / "ics.hdf5", state, params.box, params.dim, units=info.units)
+    _, meta = io.read_ics(tmp_path / "ics.hdf5")
+    assert meta["units"] == units.ism()
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3], ids=lambda d: f"dim={d}")
+def test_snapshot_round_trip_every_field(tmp_path, dim):
+    state, params = small_state(dim=dim)
+    path = tmp_path / "snapshot_0003.hdf5"
+    io.write_snapshot(path, state, params, parameters={"case": "test", "t_end": 0.5, "steps": 7})
+    back, meta = io.read_snapshot(path)
+    assert_fields_equal(state, back, list(PARTICLE_FIELDS) + ["t", "dt", "error"])
+    assert meta["absent"] == ()
+    assert meta["params"] == params
+    assert meta["parameters"]["case"] == "test" and meta["parameters"]["steps"] == 7
+    assert meta["time"] == 0.125 and meta["code"] == "jaxsph" and meta["dim"] == dim
+
+
+def test_snapshot_entropies(tmp_path):
+    state, params = small_state()
+    params = params.replace(gamma=1.4)
+    io.write_snapshot(tmp_path / "s.hdf5", state, params, time=2.0)
+    with h5py.File(tmp_path / "s.hdf5") as f:
+        ent = f["PartType0/Entropies"][()]
+        assert f["Header"].attrs["Time"][0] == 2.0
+        assert f["PartType0/Entropies"].attrs["U_M exponent"][0] == pytest.approx(-0.4)
+    rho, u = np.asarray(state.rho), np.asarray(state.u)
+    np.testing.assert_allclose(ent, 0.4 * u * rho**-0.4, rtol=1e-14)
+    np.testing.assert_allclose(ent, (0.4 * rho * u) / rho**1.4, rtol=1e-14)  # P / rho^gamma
+
+
+def test_snapshot_of_uninitialised_state_has_zero_entropies(tmp_path):
+    state, params, _ = cases.build_ics("sod_1d")
+    io.write_snapshot(tmp_path / "s.hdf5", state, params)
+    with h5py.File(tmp_path / "s.hdf5") as f:
+        assert np.all(f["PartType0/Entropies"][()] == 0)
+
+
+def test_snapshot_layout(tmp_path):
+    state, params = small_state()
+    io.write_snapshot(tmp_path / "s.hdf5", state, params, units=units.ism(), code="refsph")
+    with h5py.File(tmp_path / "s.hdf5") as f:
+        hdr = f["Header"].attrs
+        for key, size in (("BoxSize", 3), ("Time", 1), ("Dimension", 1), ("NumPart_ThisFile", 7),
+                          ("NumPart_Total", 7), ("NumPart_Total_HighWord", 7), ("MassTable", 7),
+                          ("Flag_Entropy_ICs", 7), ("NumFilesPerSnapshot", 1), ("Redshift", 1),
+                          ("Scale-factor", 1)):
+            assert np.asarray(hdr[key]).shape == (size,), key
+        assert hdr["Code"] == "refsph" and hdr["OutputType"] == "FullVolume"
+        assert hdr["Redshift"][0] == 0 and hdr["Scale-factor"][0] == 1
+        for group in ("Units", "InternalCodeUnits"):
+            assert sorted(f[group].attrs) == sorted(units.HDF5_UNIT_NAMES)
+            assert f[group].attrs["Unit length in cgs (U_L)"][0] == units.ism().length
+        assert f["Cosmology"].attrs["Cosmological run"][0] == 0
+        for key in ("Adiabatic index", "Dimension", "Kernel function", "Kernel eta",
+                    "Kernel gamma", "CFL parameter", "Alpha viscosity", "Beta viscosity", "Scheme"):
+            assert key in f["HydroScheme"].attrs, key
+        assert f["HydroScheme"].attrs["Alpha viscosity"][0] == 0.5
+        for row in io.HDF5_FIELDS:
+            ds = f["PartType0"][row.dataset]
+            for key in ("U_M exponent", "U_L exponent", "U_t exponent", "U_I exponent",
+                        "U_T exponent", "a-scale exponent", "h-scale exponent", io._CONV):
+                assert ds.attrs[key].shape == (1,), (row.dataset, key)
+            assert ds.attrs["Description"] == row.description
+        conv = f["PartType0/Densities"].attrs[io._CONV][0]
+        ism = units.ism()
+        assert conv == pytest.approx(ism.mass / ism.length**3, rel=1e-15)
+
+
+def test_swift_style_ics_load(tmp_path):
+    """An IC written by hand the way SWIFT's makeIC.py scripts do."""
+    n = 16
+    x = np.zeros((n, 3), dtype=np.float32)
+    x[:, 0] = (np.arange(n) + 0.5) / n * 2.0
+    path = tmp_path / "swift_ics.hdf5"
+    with h5py.File(path, "w") as f:
+        hdr = f.create_group("Header")
+        hdr.attrs["BoxSize"] = 2.0  # scalar
+        hdr.attrs["NumPart_Total"] = [n, 0, 0, 0, 0, 0]
+        hdr.attrs["NumPart_Total_HighWord"] = [0, 0, 0, 0, 0, 0]
+        hdr.attrs["NumPart_ThisFile"] = [n, 0, 0, 0, 0, 0]
+        hdr.attrs["Time"] = 0.0
+        hdr.attrs["NumFilesPerSnapshot"] = 1
+        hdr.attrs["MassTable"] = [0.0] * 6
+        hdr.attrs["Flag_Entropy_ICs"] = 0
+        hdr.attrs["Dimension"] = 1
+        u = f.create_group("Units")  # scalar attributes, as makeIC.py writes them
+        for name in units.HDF5_UNIT_NAMES:
+            u.attrs[name] = 1.0
+        g = f.create_group("PartType0")
+        g.create_dataset("Coordinates", data=x)
+        g.create_dataset("Velocities", data=np.zeros((n, 3), dtype=np.float32))
+        g.create_dataset("Masses", data=np.full(n, 0.125, dtype=np.float32))
+        g.create_dataset("SmoothingLength", data=np.full(n, 1.2348 * 2 / n))
+        g.create_dataset("InternalEnergy", data=np.full(n, 1.5, dtype=np.float32))
+        g.create_dataset("ParticleIDs", data=np.arange(1, n + 1, dtype=np.uint64))
+    state, meta = io.read_ics(path)
+    np.testing.assert_array_equal(meta["box"], [2.0, 2.0, 2.0])
+    assert meta["dim"] == 1 and meta["units"] == units.CGS
+    assert state.x.dtype == jnp.float64 and state.id.dtype == jnp.int64
+    np.testing.assert_array_equal(np.asarray(state.x), x.astype(np.float64))
+    np.testing.assert_array_equal(np.asarray(state.id), np.arange(1, n + 1))
+    np.testing.assert_array_equal(np.asarray(state.u), 1.5)
+
+
+def test_missing_dimension_defaults_to_3(tmp_path):
+    state, params = small_state(derived=False)
+    path = tmp_path / "ics.hdf5"
+    io.write_ics(path, state, params.box, 3)
+    with h5py.File(path, "a") as f:
+        del f["Header"].attrs["Dimension"]
+        f["Header"].attrs["NumPart_Total"] = [state.n, 0, 0, 0, 0, 0]
+        f["Header"].attrs["NumPart_Total_HighWord"] = [0] * 6
+    _, meta = io.read_ics(path)
+    assert meta["dim"] == 3
+
+
+def test_snapshot_restarts_as_ics(tmp_path):
+    state, params = small_state()
+    io.write_snapshot(tmp_path / "s.hdf5", state, params)
+    back, meta = io.read_ics(tmp_path / "s.hdf5")  # plural names accepted
+    assert_fields_equal(state, back, ["x", "v", "m", "h", "u", "id", "t"])
+    assert np.all(np.asarray(back.rho) == 0)
+
+
+# --------------------------------------------------------------------------- swiftsimio
+
+
+@pytest.mark.parametrize("system", ["cgs", "ism"])
+def test_swiftsimio_loads_snapshot(tmp_path, system):
+    swiftsimio = pytest.importorskip("swiftsimio")
+    import unyt
+
+    state, params = small_state()
+    us = units.unit_system(system)
+    path = tmp_path / "snapshot_0000.hdf5"
+    io.write_snapshot(path, state, params, units=us)
+    data = swiftsimio.load(str(path))
+    rtol = 0.0 if system == "cgs" else RTOL_SWIFTSIMIO_UNITS
+    checks = (("densities", "rho", "g/cm**3", (1, -3, 0, 0, 0)),
+              ("coordinates", "x", "cm", (0, 1, 0, 0, 0)),
+              ("smoothing_lengths", "h", "cm", (0, 1, 0, 0, 0)),
+              ("internal_energies", "u", "cm**2/s**2", (0, 2, -2, 0, 0)),
+              ("velocities", "v", "cm/s", (0, 1, -1, 0, 0)),
+              ("masses", "m", "g", (1, 0, 0, 0, 0)))
+    for attr, field, cgs_unit, exps in checks:
+        arr = getattr(data.gas, attr)
+        got = np.asarray(arr.to(cgs_unit).value)
+        want = np.asarray(getattr(state, field)) * us.factor(exps)
+        np.testing.assert_allclose(got, want, rtol=rtol, atol=0, err_msg=attr)
+    np.testing.assert_array_equal(np.asarray(data.gas.particle_ids), np.asarray(state.id))
+    assert data.metadata.boxsize.to("cm").value == pytest.approx(
+        np.asarray(params.box) * us.length, rel=max(rtol, 1e-15))
+    assert float(data.metadata.time.to("s").value) == pytest.approx(0.125 * us.time,
+                                                                     rel=max(rtol, 1e-15))
+    assert np.asarray(data.metadata.gas_gamma).reshape(-1)[0] == pytest.approx(5 / 3)
+    assert data.gas.entropies.units.dimensions == (unyt.g**(-2 / 3) * unyt.cm**4
+                                                   / unyt.s**2).units.dimensions
+
+
+def test_swiftsimio_loads_ics(tmp_path):
+    swiftsimio = pytest.importorskip("swiftsimio")
+    state, params, _ = cases.build_ics("sod_1d")
+    io.write_ics(tmp_path / "ics.hdf5", state, params.box, params.dim)
+    data = swiftsimio.load(str(tmp_path / "ics.hdf5"))
+    np.testing.assert_array_equal(np.asarray(data.gas.smoothing_length), np.asarray(state.h))
+
+
+# --------------------------------------------------------------------------- atomic writes
+
+
+class Boom(RuntimeError):
+    pass
+
+
+def _fail_after(monkeypatch, k):
+    real = io._write_dataset
+    calls = []
+
+    def flaky(*args, **kwargs):
+        calls.append(1)
+        if len(calls) > k:
+            raise Boom("disk full")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(io, "_write_dataset", flaky)
+
+
+@pytest.mark.parametrize("writer", ["write_snapshot", "write_ics"])
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch, writer):
+    state, params = small_state()
+    path = tmp_path / "snapshot_0001.hdf5"
+    _fail_after(monkeypatch, 3)
+    with pytest.raises(Boom):
+        if writer == "write_snapshot":
+            io.write_snapshot(path, state, params)
+        else:
+            io.write_ics(path, state, params.box, params.dim)
+    assert os.listdir(tmp_path) == []
+
+
+def test_failed_write_keeps_existing_snapshot(tmp_path, monkeypatch):
+    state, params = small_state()
+    path = tmp_path / "snapshot_0001.hdf5"
+    io.write_snapshot(path, state, params)
+    before = path.read_bytes()
+    _fail_after(monkeypatch, 5)
+    other, _ = small_state(seed=9)
+    with pytest.raises(Boom):
+        io.write_snapshot(path, other, params)
+    assert os.listdir(tmp_path) == ["snapshot_0001.hdf5"]
+    assert path.read_bytes() == before
+    back, _ = io.read_snapshot(path)
+    assert_fields_equal(state, back, ["x", "rho"])
+
+
+def test_write_into_missing_directory(tmp_path):
+    state, params = small_state()
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        io.write_snapshot(tmp_path / "nope" / "s.hdf5", state, params)
+
+
+def test_write_replaces_existing(tmp_path):
+    state, params = small_state()
+    path = tmp_path / "s.hdf5"
+    io.write_snapshot(path, state, params)
+    other, _ = small_state(seed=5)
+    io.write_snapshot(path, other, params)
+    back, _ = io.read_snapshot(path)
+    assert_fields_equal(other, back, ["x", "rho"])
+    assert os.listdir(tmp_path) == ["s.hdf5"]
+
+
+# --------------------------------------------------------------------------- bad files
+
+
+def _good_ics(path, dim=3):
+    state, params = small_state(dim=dim, derived=False)
+    io.write_ics(path, state, params.box, dim)
+    return state
+
+
+def _set(dataset, index, value, comp=None):
+    def mutate(f, state):
+        data = f["PartType0"][dataset][()]
+        if comp is None:
+            data[index] = value
+        else:
+            data[index, comp] = value
+        f["PartType0"][dataset][...] = data
+    return mutate
+
+
+def _id_at(index):
+    return lambda state: int(np.asarray(state.id)[index])
+
+
+def _delete(dataset):
+    def mutate(f, state):
+        del f["PartType0"][dataset]
+    return mutate
+
+
+def _reshape(dataset, data):
+    def mutate(f, state):
+        attrs = dict(f["PartType0"][dataset].attrs)
+        del f["PartType0"][dataset]
+        ds = f["PartType0"].create_dataset(dataset, data=data(state))
+        ds.attrs.update(attrs)
+    return mutate
+
+
+def _header(key, value):
+    def mutate(f, state):
+        if value is None:
+            del f["Header"].attrs[key]
+        else:
+            f["Header"].attrs[key] = value
+    return mutate
+
+
+def _zero_particles(f, state):
+    for name in list(f["PartType0"]):
+        shape = f["PartType0"][name].shape
+        dtype = f["PartType0"][name].dtype
+        del f["PartType0"][name]
+        f["PartType0"].create_dataset(name, shape=(0,) + shape[1:], dtype=dtype)
+    f["Header"].attrs["NumPart_Total"] = np.zeros(7, np.uint32)
+
+
+def _dimension_1(f, state):
+    f["Header"].attrs["Dimension"] = [1]
+
+
+def _units_missing(f, state):
+    del f["Units"].attrs["Unit time in cgs (U_t)"]
+
+
+# (id, mutation, substrings; a callable substring gets the state, for particle ids)
+BAD_FILES = [
+    ("x_nan", _set("Coordinates", 4, np.nan, comp=0),
+     ["/PartType0/Coordinates", "x[0] of particle", "is nan", _id_at(4)]),
+    ("m_zero", _set("Masses", 5, 0.0), ["/PartType0/Masses", "m of particle", "must be > 0",
+                                        _id_at(5)]),
+    ("m_negative", _set("Masses", 5, -1.0), ["/PartType0/Masses", "is -1", _id_at(5)]),
+    ("h_negative", _set("SmoothingLength", 6, -0.1),
+     ["/PartType0/SmoothingLength", "h of particle", "is -0.1, must be > 0", _id_at(6)]),
+    ("u_negative", _set("InternalEnergy", 2, -1.0), ["/PartType0/InternalEnergy", _id_at(2)]),
+    ("v_inf", _set("Velocities", 3, np.inf, comp=1), ["/PartType0/Velocities", "v[1]", _id_at(3)]),
+    ("outside_box", _set("Coordinates", 8, 0.5, comp=1),
+     ["/PartType0/Coordinates", "x[1] of particle", "must be in [0, 0.5)", _id_at(8)]),
+    ("duplicate_ids", _set("ParticleIDs", 9, None),
+     ["/PartType0/ParticleIDs", "is used by 2 particles"]),
+    ("missing_dataset", _delete("Masses"), ["dataset /PartType0/Masses", "missing"]),
+    ("missing_h", _delete("SmoothingLength"),
+     ["/PartType0/SmoothingLength or /PartType0/SmoothingLengths is missing"]),
+    ("misshaped_coordinates", _reshape("Coordinates", lambda s: np.asarray(s.x)[:, :2]),
+     ["/PartType0/Coordinates has shape (30, 2), must be (N, 3)"]),
+    ("length_disagrees", _reshape("Masses", lambda s: np.asarray(s.m)[:-1]),
+     ["/PartType0/Masses has shape (29,), must be (N,) = (30,)"]),
+    ("integer_masses", _reshape("Masses", lambda s: np.ones(s.n, dtype=np.int32)),
+     ["/PartType0/Masses has dtype int32, must be floating point"]),
+    ("dimension_contradicts_data", _dimension_1,
+     ["/PartType0/Coordinates", "Dimension", "Dimension is 1 but particle", _id_at(0)]),
+    ("dimension_invalid", _header("Dimension", [4]), ["/Header attribute Dimension is [4]"]),
+    ("zero_particles", _zero_particles, ["no particles", "NumPart_Total[0] = 0"]),
+    ("entropy_flag", _header("Flag_Entropy_ICs", [1, 0, 0, 0, 0, 0, 0]),
+     ["/Header attribute Flag_Entropy_ICs is [1, 0, 0, 0, 0, 0, 0], must be 0"]),
+    ("missing_boxsize", _header("BoxSize", None), ["/Header attribute BoxSize is missing"]),
+    ("bad_boxsize", _header("BoxSize", [1.0, 2.0]), ["/Header attribute BoxSize is [1.0, 2.0]"]),
+    ("missing_numpart", _header("NumPart_Total", None),
+     ["/Header attribute NumPart_Total is missing"]),
+    ("numpart_5", _header("NumPart_Total", [30, 0, 0, 0, 0]), ["has 5 entries, must be 6 or 7"]),
+    ("other_types", _header("NumPart_Total", [30, 4, 0, 0, 0, 0, 0]),
+     ["NumPart_Total[1] is 4", "PartType1"]),
+    ("numpart_disagrees", _header("NumPart_Total", [31, 0, 0, 0, 0, 0, 0]),
+     ["/PartType0/Coordinates has shape (30, 3), must be (N, 3) = (31, 3)"]),
+    ("multi_file", _header("NumFilesPerSnapshot", [2]), ["NumFilesPerSnapshot is [2], must be 1"]),
+    ("units_missing_attribute", _units_missing,
+     ["/Units: attribute 'Unit time in cgs (U_t)' is missing"]),
+]
+
+
+@pytest.mark.parametrize("case_id,mutate,expect", BAD_FILES, ids=[c[0] for c in BAD_FILES])
+def test_bad_file_raises(tmp_path, case_id, mutate, expect):
+    path = tmp_path / "ics.hdf5"
+    state = _good_ics(path)
+    if case_id == "duplicate_ids":
+        mutate = _set("ParticleIDs", 9, np.uint64(np.asarray(state.id)[2]))
+    with h5py.File(path, "a") as f:
+        mutate(f, state)
+    with pytest.raises(ValueError) as excinfo:
+        io.read_ics(path)
+    msg = str(excinfo.value)
+    assert isinstance(excinfo.value, io.ICError)
+    assert "\n" not in msg and msg.startswith(str(path))
+    for text in expect:
+        text = f"particle {text(state)} " if callable(text) else text
+        assert text in msg, f"{text!r} not in {msg!r}"
+
+
+def test_bad_snapshot_raises(tmp_path):
+    state, params = small_state()
+    path = tmp_path / "s.hdf5"
+    io.write_snapshot(path, state, params)
+    with h5py.File(path, "a") as f:
+        data = f["PartType0/SmoothingLengths"][()]
+        data[3] = -0.5
+        f["PartType0/SmoothingLengths"][...] = data
+    with pytest.raises(ValueError, match=rf"SmoothingLengths: h of particle {int(state.id[3])} "
+                                         r"is -0.5, must be > 0"):
+        io.read_snapshot(path)
+
+
+def test_truncated_file(tmp_path):
+    path = tmp_path / "ics.hdf5"
+    _good_ics(path)
+    size = path.stat().st_size
+    with open(path, "r+b") as fh:
+        fh.truncate(size // 2)
+    with pytest.raises(io.ICError, match="ics.hdf5: "):
+        io.read_ics(path)
+
+
+def test_truncated_to_header_only(tmp_path):
+    path = tmp_path / "ics.hdf5"
+    _good_ics(path)
+    with open(path, "r+b") as fh:
+        fh.truncate(1000)
+    with pytest.raises(ValueError, match="truncated"):
+        io.read_ics(path)
+
+
+def test_not_hdf5(tmp_path):
+    path = tmp_path / "ics.hdf5"
+    path.write_text("# this is a text file\n1 2 3\n")
+    with pytest.raises(io.ICError, match="not a readable HDF5 file"):
+        io.read_ics(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(io.ICError, match="nope.hdf5: no such file"):
+        io.read_ics(tmp_path / "nope.hdf5")
+
+
+def test_missing_group(tmp_path):
+    path = tmp_path / "ics.hdf5"
+    with h5py.File(path, "w") as f:
+        f.create_group("Header")
+    with pytest.raises(io.ICError, match="attribute BoxSize is missing"):
+        io.read_ics(path)
+    with h5py.File(path, "w") as f:
+        f.create_group("Units")
+    with pytest.raises(io.ICError, match="group /Header is missing"):
+        io.read_ics(path)
+
+
+def test_huge_uint64_id(tmp_path):
+    path = tmp_path / "ics.hdf5"
+    _good_ics(path)
+    with h5py.File(path, "a") as f:
+        ids = f["PartType0/ParticleIDs"][()]
+        ids[0] = np.uint64(2**63 + 5)
+        f["PartType0/ParticleIDs"][...] = ids
+    with pytest.raises(io.ICError, match="larger than 2"):
+        io.read_ics(path)
+
+
+def test_search_radius_checked_on_read(tmp_path):
+    path = tmp_path / "ics.hdf5"
+    state = _good_ics(path)
+    with h5py.File(path, "a") as f:
+        h = f["PartType0/SmoothingLength"][()]
+        h[1] = 0.2  # gamma_K h = 0.37 >= 0.25
+        f["PartType0/SmoothingLength"][...] = h
+    with pytest.raises(ValueError, match=f"particle {int(state.id[1])} is 0.2, must be < "):
+        io.read_ics(path)
+
+
+def test_write_rejects_bad_state(tmp_path):
+    state, params = small_state()
+    bad = state.replace(h=state.h.at[2].set(-1.0))
+    with pytest.raises(ValueError, match=f"h of particle {int(state.id[2])} is -1, must be > 0"):
+        io.write_ics(tmp_path / "ics.hdf5", bad, params.box, params.dim)
+    assert os.listdir(tmp_path) == []
