@@ -238,15 +238,15 @@ def _write_dataset(group, row: HDF5Field, name: str, data: np.ndarray, units: Un
         ds.attrs[key] = _arr1(e)
     ds.attrs["a-scale exponent"] = _arr1(0.0)
     ds.attrs["h-scale exponent"] = _arr1(0.0)
-    ds.attrs["Description"] = row.description
+    ds.attrs["Description"] = _text(row.description)
     factor = units.factor(exps)
     ds.attrs[_CONV] = _arr1(factor)
     ds.attrs[_CONV_PHYS] = _arr1(factor)
-    ds.attrs["Expression for physical CGS units"] = _cgs_expression(factor, exps)
+    ds.attrs["Expression for physical CGS units"] = _text(_cgs_expression(factor, exps))
     # As SWIFT writes them; with a = 1 (no cosmology) comoving and physical agree.
     ds.attrs["Value stored as physical"] = _arr1(0, np.int32)
     ds.attrs["Property can be converted to comoving"] = _arr1(1, np.int32)
-    ds.attrs["Lossy compression filter"] = "None"
+    ds.attrs["Lossy compression filter"] = _text("None")
 
 
 def _cgs_expression(factor: float, exps) -> str:
@@ -338,14 +338,14 @@ def write_snapshot(path, state, params, *, time: float | None = None,
         hdr = _write_header(f, arrs["x"].shape[0], box, dim, time)
         hdr.attrs["Redshift"] = _arr1(0.0)
         hdr.attrs["Scale-factor"] = _arr1(1.0)
-        hdr.attrs["Code"] = str(code)
-        hdr.attrs["RunName"] = str(code)
+        hdr.attrs["Code"] = _text(code)
+        hdr.attrs["RunName"] = _text(code)
         hdr.attrs["Shift"] = np.zeros(3)
         hdr.attrs["TotalNumberOfParticles"] = np.asarray(hdr.attrs["NumPart_ThisFile"])
         hdr.attrs["InitialMassTable"] = np.zeros(N_PART_TYPES)
         hdr.attrs["Virtual"] = _arr1(0, np.int32)
         hdr.attrs["CanHaveTypes"] = (np.arange(N_PART_TYPES) == 0).astype(np.int32)
-        hdr.attrs["OutputType"] = "FullVolume"
+        hdr.attrs["OutputType"] = _text("FullVolume")
         hdr.attrs["TimeStep"] = _arr1(arrs["dt"])
         hdr.attrs["ErrorCode"] = _arr1(arrs["error"], np.int32)
         _write_units(f, units)
@@ -364,9 +364,9 @@ def _write_hydro_scheme(g, params) -> None:
     gamma_k = checks.kernel_gamma(dim, kernel)
     eta = float(params.eta)
     volume = (2.0, np.pi, 4.0 * np.pi / 3.0)[dim - 1]
-    g.attrs["Scheme"] = _SCHEME
-    g.attrs["Kernel function"] = _KERNEL_NAMES.get(kernel, kernel)
-    g.attrs["Equation of state"] = "Ideal gas"
+    g.attrs["Scheme"] = _text(_SCHEME)
+    g.attrs["Kernel function"] = _text(_KERNEL_NAMES.get(kernel, kernel))
+    g.attrs["Equation of state"] = _text("Ideal gas")
     g.attrs["Adiabatic index"] = _arr1(params.gamma)
     g.attrs["Dimension"] = _arr1(dim, np.int32)
     g.attrs["Kernel eta"] = _arr1(eta)
@@ -381,15 +381,20 @@ def _write_hydro_scheme(g, params) -> None:
     g.attrs["Volume log(max(delta h))"] = _arr1(np.log(float(params.max_volume_change)))
     g.attrs["Alpha viscosity"] = _arr1(params.alpha)
     g.attrs["Beta viscosity"] = _arr1(3.0)
-    g.attrs["Viscosity Model"] = "Minimal treatment as in Monaghan (1992), Balsara switch"
+    g.attrs["Viscosity Model"] = _text("Minimal treatment as in Monaghan (1992), Balsara switch")
+
+
+def _text(value) -> np.bytes_:
+    """A string attribute as SWIFT writes it: fixed-length ASCII (swiftsimio decodes bytes)."""
+    return np.bytes_(str(value).encode("utf-8"))
 
 
 def _param_value(value):
     if isinstance(value, str):
-        return value
+        return _text(value)
     arr = np.asarray(value)
     if arr.dtype.kind in "US":
-        return str(value)
+        return _text(value)
     if arr.dtype == bool:
         return arr.astype(np.int32)
     return arr
@@ -404,7 +409,7 @@ def _write_parameters(g, params, extra: dict | None) -> None:
         try:
             g.attrs[str(key)] = _param_value(value)
         except TypeError:
-            g.attrs[str(key)] = str(value)
+            g.attrs[str(key)] = _text(value)
 
 
 # --------------------------------------------------------------------------- reading
@@ -648,10 +653,10 @@ def _attrs_dict(group) -> dict:
     if group is None:
         return out
     for k, v in group.attrs.items():
+        if isinstance(v, np.generic) or (isinstance(v, np.ndarray) and v.ndim == 0):
+            v = v.item()
         if isinstance(v, bytes):
             v = v.decode("utf-8", "replace")
-        elif isinstance(v, np.generic) or (isinstance(v, np.ndarray) and v.ndim == 0):
-            v = v.item()
         out[k] = v
     return out
 

@@ -193,7 +193,7 @@ def test_snapshot_layout(tmp_path):
                           ("Flag_Entropy_ICs", 7), ("NumFilesPerSnapshot", 1), ("Redshift", 1),
                           ("Scale-factor", 1)):
             assert np.asarray(hdr[key]).shape == (size,), key
-        assert hdr["Code"] == "refsph" and hdr["OutputType"] == "FullVolume"
+            assert hdr["Code"] == b"refsph" and hdr["OutputType"] == b"FullVolume"
         assert hdr["Redshift"][0] == 0 and hdr["Scale-factor"][0] == 1
         for group in ("Units", "InternalCodeUnits"):
             assert sorted(f[group].attrs) == sorted(units.HDF5_UNIT_NAMES)
@@ -208,7 +208,7 @@ def test_snapshot_layout(tmp_path):
             for key in ("U_M exponent", "U_L exponent", "U_t exponent", "U_I exponent",
                         "U_T exponent", "a-scale exponent", "h-scale exponent", io._CONV):
                 assert ds.attrs[key].shape == (1,), (row.dataset, key)
-            assert ds.attrs["Description"] == row.description
+            assert ds.attrs["Description"] == row.description.encode()
         conv = f["PartType0/Densities"].attrs[io._CONV][0]
         ism = units.ism()
         assert conv == pytest.approx(ism.mass / ism.length**3, rel=1e-15)
@@ -590,3 +590,18 @@ def test_write_rejects_bad_state(tmp_path):
     with pytest.raises(ValueError, match=f"h of particle {int(state.id[2])} is -1, must be > 0"):
         io.write_ics(tmp_path / "ics.hdf5", bad, params.box, params.dim)
     assert os.listdir(tmp_path) == []
+
+
+def test_swiftsimio_reads_hydro_metadata(tmp_path):
+    """String attributes are fixed-length bytes, as SWIFT writes them (swiftsimio decodes)."""
+    swiftsimio = pytest.importorskip("swiftsimio")
+    from jaxsph import cases
+    from jaxsph.io import write_snapshot
+
+    state, params, _ = cases.build_ics("sod_1d")
+    path = tmp_path / "snap_0000.hdf5"
+    write_snapshot(path, state, params)
+    data = swiftsimio.load(str(path))
+    info = data.metadata.hydro_info
+    assert "Cubic spline" in info and "Minimal" in info
+    assert data.metadata.header["Code"] in ("jaxsph", b"jaxsph")

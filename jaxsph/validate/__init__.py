@@ -1,0 +1,242 @@
+"""Validation of a built-in case against its exact solution (``jaxsph validate``).
+
+`validate_case` runs one case to its end time on one engine, measures it
+(`sod`, `sedov`), evaluates every gate of ``validation/thresholds.toml`` plus the
+conservation gates, and writes ``<dir>/<case>.ecsv`` (the gate table) and
+``<dir>/<case>.png`` (profiles against the exact solution).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import platform
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from jaxsph.validate import sedov as sedov_gates
+from jaxsph.validate import sod as sod_gates
+from jaxsph.validate.gates import Gate, load_thresholds
+from jaxsph.validate.norms import convergence_order
+
+ALL_CASES = ("sod_1d", "sod_2d", "sod_3d", "sedov_1d", "sedov_2d", "sedov_3d")
+ENGINES = ("jax", "c")
+
+
+@dataclasses.dataclass
+class CaseReport:
+    """Everything `validate_case` measured for one case and engine."""
+
+    case: str
+    engine: str
+    size: str
+    n_particles: int
+    n_steps: int
+    wall: float
+    gates: list
+    measurements: dict
+    conservation: dict
+    files: list
+
+    @property
+    def passed(self) -> bool:
+        """True when every gate passes."""
+        return all(g.passed for g in self.gates)
+
+    def summary(self) -> str:
+        """A human-readable table of the gates."""
+        lines = [f"{self.case} ({self.engine} engine, {self.size}, N = {self.n_particles}, "
+                 f"{self.n_steps} steps, {self.wall:.1f} s)"]
+        for g in self.gates:
+            mark = "pass" if g.passed else "FAIL"
+            lines.append(f"  {mark}  {g.name:24s} {g.measured:11.4e} {g.op} {g.threshold:.4e}"
+                         f"  {g.unit}")
+        lines.append("PASSED" if self.passed else "FAILED: " + ", ".join(
+            g.name for g in self.gates if not g.passed))
+        return "\n".join(lines)
+
+
+def _conservation_gates(cons: dict, thresholds: dict) -> list[Gate]:
+    return [
+        Gate("mass_change", cons["mass_change"], thresholds["mass_change"],
+             description="relative change of the total mass (exact)"),
+        Gate("momentum_change", cons["momentum_change"], thresholds["momentum_change"],
+             description="|change of total momentum| / sum m|v| (round-off)"),
+        Gate("energy_drift", cons["energy_drift"], thresholds["energy_drift"],
+             description="relative drift of sum (m v^2/2 + m u) over the run"),
+    ]
+
+
+def _problem(info, t):
+    ref = info.reference
+    if info.kind == "sod":
+        return sod_gates.SodProblem(tuple(ref["left"]), tuple(ref["right"]),
+                                    float(ref["gamma"]), float(ref["x0"]), float(t))
+    return sedov_gates.SedovProblem(float(ref["E0"]), float(ref["rho0"]), float(ref["gamma"]),
+                                    int(info.dim), tuple(ref["centre"]), float(t))
+
+
+def _run(case, engine, size, threads, mode, progress, **overrides):
+    from jaxsph import cases, simulate
+
+    state, params, info = cases.build_ics(case, size=size, **overrides)
+    result = simulate.run(state, params, engine=engine, t_end=info.t_end, threads=threads,
+                          mode=mode, snapshots=0, progress=progress,
+                          desc=f"{case} [{engine}]")
+    return result, info
+
+
+def validate_case(case: str, engine: str = "jax", size: str = "ci", outdir="validation_out",
+                  threads: int = 1, mode: str = "symmetric", progress: bool = True,
+                  write: bool = True) -> CaseReport:
+    """Run one case to its end time and evaluate its gates.
+
+    Parameters
+    ----------
+    case : str
+        One of `ALL_CASES`.
+    engine : {"jax", "c"}
+        Which engine runs it.
+    size : {"ci", "full"}
+        Case size.
+    outdir : str or Path
+        Where ``<case>.ecsv`` and ``<case>.png`` go.
+    threads : int
+        C engine threads.
+    mode : {"symmetric", "deterministic"}
+        C engine interaction mode.
+    progress : bool
+        Show a progress bar.
+    write : bool
+        Write the ECSV and PNG files.
+
+    Returns
+    -------
+    CaseReport
+    """
+    if case not in ALL_CASES:
+        raise ValueError(f"unknown case {case!r}; choose one of {', '.join(ALL_CASES)}")
+    if engine not in ENGINES:
+        raise ValueError(f"engine is {engine!r}, must be 'jax' or 'c'")
+    thresholds = load_thresholds(case, engine=engine, size=size)
+    result, info = _run(case, engine, size, threads, mode, progress)
+    final = result.state.to_numpy()
+    prob = _problem(info, result.t)
+    if info.kind == "sod":
+        m = sod_gates.measure(final, prob)
+        if info.dim == 1:
+            # Convergence: the same case at half the resolution (cases.md: order >= 0.5).
+            half, _ = _run(case, engine, size, threads, mode, progress, n=info.n // 2)
+            m_half = sod_gates.measure(half.state.to_numpy(), prob)
+            m["l1_rho_half"] = m_half["l1_rho"]
+            m["order_rho"] = convergence_order([info.n // 2, info.n],
+                                               [m_half["l1_rho"], m["l1_rho"]])
+        rows = sod_gates.gates(m, thresholds)
+    else:
+        m = sedov_gates.measure(final, prob)
+        rows = sedov_gates.gates(m, thresholds)
+    rows += _conservation_gates(result.conservation, thresholds)
+    report = CaseReport(case, engine, size, int(final["m"].size), result.n_steps, result.wall,
+                        rows, m, result.conservation, [])
+    if write:
+        out = Path(outdir)
+        out.mkdir(parents=True, exist_ok=True)
+        report.files.append(write_ecsv(report, out / f"{case}.ecsv"))
+        png = out / f"{case}.png"
+        title = (f"{case} at t = {result.t:.3g}, {engine} engine, N = {report.n_particles}: "
+                 + ("all gates pass" if report.passed else "gates FAILED"))
+        (sod_gates if info.kind == "sod" else sedov_gates).plot(final, prob, png, title)
+        report.files.append(png)
+    return report
+
+
+def _provenance() -> dict:
+    import jax
+
+    return {
+        "command": " ".join(shlex.quote(a) for a in sys.argv),
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "machine": f"{platform.node()} {platform.machine()} {platform.processor()}".strip(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "numpy": np.__version__,
+    }
+
+
+def write_ecsv(report: CaseReport, path) -> Path:
+    """Write the gate table of one report as ECSV (astropy), atomically.
+
+    Parameters
+    ----------
+    report : CaseReport
+        The report.
+    path : str or Path
+        Output file.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    import os
+    import tempfile
+
+    from astropy.table import Table
+
+    t = Table(
+        rows=[(g.name, g.measured, g.op, g.threshold, g.unit, g.passed, g.description)
+              for g in report.gates],
+        names=("gate", "measured", "op", "threshold", "unit", "passed", "description"),
+    )
+    t.meta.update(_provenance())
+    t.meta.update(case=report.case, engine=report.engine, size=report.size,
+                  n_particles=report.n_particles, n_steps=report.n_steps,
+                  wall_s=round(report.wall, 3))
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    os.close(fd)
+    try:
+        t.write(tmp, format="ascii.ecsv", overwrite=True)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def validate_all(outdir, size: str = "ci", progress: bool = True, results_md=None,
+                 cases=ALL_CASES, engines=ENGINES) -> bool:
+    """Every case on every engine; optionally write the results table (Markdown).
+
+    Parameters
+    ----------
+    outdir : str or Path
+        Where per-case files go (``<outdir>/<engine>/<case>.{ecsv,png}``).
+    size : {"ci", "full"}
+        Case size.
+    progress : bool
+        Progress bars.
+    results_md : str or Path, optional
+        Write a Markdown results table there (``validation/RESULTS.md``).
+    cases, engines : sequence of str
+        Subsets to run.
+
+    Returns
+    -------
+    bool
+        True when every gate of every run passed.
+    """
+    from jaxsph.validate.results import write_results_md
+
+    reports = []
+    for case in cases:
+        for engine in engines:
+            reports.append(validate_case(case, engine=engine, size=size,
+                                         outdir=Path(outdir) / engine, progress=progress))
+            print(reports[-1].summary())
+    if results_md is not None:
+        write_results_md(reports, Path(results_md), Path(outdir), _provenance())
+    return all(r.passed for r in reports)

@@ -1,0 +1,600 @@
+/**
+ * @file main.c
+ * @brief The `refsph` program: read SWIFT initial conditions, run the C engine to
+ * a final time, write SWIFT-compatible snapshots (interfaces.md "C").
+ *
+ *     refsph --ics FILE (--t-end T | --steps K) [--threads T] [--mode M] [--out DIR]
+ *            [--snapshots K] [--dt DT] [--set NAME=VALUE ...] [--quiet]
+ *     refsph --list-fields | --help
+ *
+ * Exit codes: 0 success; 1 the run failed (a check during the run, e.g. an h solve
+ * that does not converge, or a snapshot that cannot be written); 2 bad input or
+ * usage, with a one-line message on stderr. This is the only file of the engine
+ * that prints or exits.
+ */
+#ifndef _POSIX_C_SOURCE
+#define _POSIX_C_SOURCE 200809L
+#endif
+
+#include <errno.h>
+#include <inttypes.h>
+#include <math.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+
+#include "io.h"
+#include "refsph.h"
+
+/** Exit codes (interfaces.md). */
+enum { EXIT_OK = 0, EXIT_FAILED = 1, EXIT_USAGE = 2 };
+
+/** Length of message buffers. */
+#define MSG_LEN 1024
+
+/** Most `--set` options on one command line. */
+#define MAX_SETS 64
+
+/** Kinds of run parameters that `--set` can change. */
+enum param_kind { PK_DOUBLE, PK_INT, PK_U64, PK_KERNEL, PK_MODE };
+
+/** A run parameter: name (as jaxsph's Params), kind and place in struct refsph_params. */
+struct param_def {
+  const char *name; /*!< `--set` name and `/Parameters` attribute */
+  int kind;         /*!< enum param_kind */
+  size_t offset;    /*!< offsetof(struct refsph_params, ...) */
+};
+
+#define PARAM(name, kind) {#name, kind, offsetof(struct refsph_params, name)}
+/** Every settable parameter; dim and box come from the initial conditions. */
+static const struct param_def param_defs[] = {
+    PARAM(kernel, PK_KERNEL),
+    PARAM(eta, PK_DOUBLE),
+    PARAM(h_tolerance, PK_DOUBLE),
+    PARAM(max_h_iterations, PK_INT),
+    PARAM(h_min, PK_DOUBLE),
+    PARAM(h_max, PK_DOUBLE),
+    PARAM(gamma, PK_DOUBLE),
+    PARAM(alpha, PK_DOUBLE),
+    PARAM(cfl, PK_DOUBLE),
+    PARAM(max_volume_change, PK_DOUBLE),
+    PARAM(dt_max, PK_DOUBLE),
+    PARAM(threads, PK_INT),
+    PARAM(mode, PK_MODE),
+    PARAM(max_parts_per_cell, PK_INT),
+    PARAM(chaos, PK_INT),
+    PARAM(chaos_seed, PK_U64),
+};
+#undef PARAM
+#define NPARAM_DEFS (sizeof param_defs / sizeof param_defs[0])
+
+/** Kernel and mode names, indexed by enum refsph_kernel and enum refsph_mode. */
+static const char *const kernel_names[] = {[REFSPH_KERNEL_CUBIC_SPLINE] = "cubic_spline",
+                                           [REFSPH_KERNEL_WENDLAND_C2] = "wendland_c2"};
+static const char *const mode_names[] = {[REFSPH_MODE_SYMMETRIC] = "symmetric",
+                                         [REFSPH_MODE_DETERMINISTIC] = "deterministic"};
+
+/** The command line. */
+struct options {
+  const char *ics;            /*!< --ics */
+  const char *out;            /*!< --out (default ".") */
+  int has_t_end;              /*!< --t-end given */
+  double t_end;               /*!< --t-end */
+  long steps;                 /*!< --steps (0: no limit) */
+  double dt;                  /*!< --dt (0: the CFL step) */
+  long snapshots;             /*!< --snapshots (default 2) */
+  int threads;                /*!< --threads (0: not given) */
+  int mode;                   /*!< --mode (-1: not given) */
+  const char *sets[MAX_SETS]; /*!< --set NAME=VALUE */
+  int nsets;                  /*!< number of --set */
+  int quiet;                  /*!< --quiet */
+  int list_fields;            /*!< --list-fields */
+  int help;                   /*!< --help */
+};
+
+/** @brief Print the usage text to @p fp. */
+static void usage(FILE *fp) {
+  fprintf(fp,
+          "usage: refsph --ics FILE (--t-end T | --steps K) [options]\n"
+          "       refsph --list-fields | --help\n"
+          "\n"
+          "Run the C task engine (Minimal SPH) from SWIFT-format initial conditions and\n"
+          "write SWIFT-format snapshots <out>/snapshot_NNNN.hdf5, the first at the start\n"
+          "time (the ICs' /Header Time, else 0), the last at the end.\n"
+          "\n"
+          "  --ics FILE           initial conditions (HDF5; a snapshot restarts a run)\n"
+          "  --t-end T            run until time T (the step is clamped to land on T)\n"
+          "  --steps K            run at most K steps\n"
+          "  --dt DT              fixed time step instead of the CFL/h-change step\n"
+          "  --threads T          threads, including the main one (default 1)\n"
+          "  --mode M             symmetric (default) or deterministic\n"
+          "  --out DIR            output directory, created if missing (default .)\n"
+          "  --snapshots K        number of snapshots, evenly spaced in time (in steps\n"
+          "                       without --t-end), first and last included (default 2;\n"
+          "                       1: the end only; 0: none)\n"
+          "  --set NAME=VALUE     set a run parameter (repeatable); NAME is one of\n"
+          "                       ");
+  for (size_t k = 0; k < NPARAM_DEFS; k++)
+    fprintf(fp, "%s%s", param_defs[k].name, k + 1 < NPARAM_DEFS ? ", " : "\n");
+  fprintf(fp,
+          "  --quiet              no per-step progress lines\n"
+          "  --list-fields        print the HDF5 table: field dataset U_M U_L U_t U_I U_T\n"
+          "  --help               this text\n"
+          "\n"
+          "Exit codes: 0 success, 1 the run failed, 2 bad input or usage.\n");
+}
+
+/** @brief Parse a finite double filling all of @p s. */
+static int parse_double(const char *s, double *out) {
+  char *end;
+  errno = 0;
+  double v = strtod(s, &end);
+  if (s[0] == '\0' || *end != '\0' || errno == ERANGE || !isfinite(v)) return -1;
+  *out = v;
+  return 0;
+}
+
+/** @brief Parse a decimal integer in [lo, hi] filling all of @p s. */
+static int parse_long(const char *s, long lo, long hi, long *out) {
+  char *end;
+  errno = 0;
+  long v = strtol(s, &end, 10);
+  if (s[0] == '\0' || *end != '\0' || errno == ERANGE || v < lo || v > hi) return -1;
+  *out = v;
+  return 0;
+}
+
+/** @brief Index of @p s in @p names (n entries), or -1. */
+static int lookup(const char *s, const char *const *names, int n) {
+  for (int k = 0; k < n; k++)
+    if (strcmp(s, names[k]) == 0) return k;
+  return -1;
+}
+
+/**
+ * @brief Parse the command line into @p o.
+ * @return 0, or -1 with a message in @p msg
+ */
+static int parse_options(int argc, char **argv, struct options *o, char *msg) {
+  memset(o, 0, sizeof *o);
+  o->out = ".";
+  o->snapshots = 2;
+  o->mode = -1;
+  for (int i = 1; i < argc; i++) {
+    const char *arg = argv[i];
+    char name[64];
+    const char *val = NULL;
+    const char *eq = strncmp(arg, "--", 2) == 0 ? strchr(arg, '=') : NULL;
+    if (eq != NULL && (size_t)(eq - arg) < sizeof name) {
+      memcpy(name, arg, (size_t)(eq - arg));
+      name[eq - arg] = '\0';
+      val = eq + 1;
+    } else {
+      snprintf(name, sizeof name, "%s", arg);
+    }
+    /* Flags first; every other option takes a value. */
+    if (!strcmp(name, "--help") || !strcmp(name, "-h")) {
+      o->help = 1;
+      continue;
+    }
+    if (!strcmp(name, "--quiet") || !strcmp(name, "--list-fields")) {
+      if (val != NULL) return snprintf(msg, MSG_LEN, "%s takes no value", name), -1;
+      if (!strcmp(name, "--quiet")) o->quiet = 1;
+      else o->list_fields = 1;
+      continue;
+    }
+    static const char *const with_value[] = {"--ics",   "--t-end", "--steps", "--dt",
+                                             "--threads", "--mode", "--out",  "--snapshots",
+                                             "--set"};
+    if (lookup(name, with_value, (int)(sizeof with_value / sizeof with_value[0])) < 0)
+      return snprintf(msg, MSG_LEN, "unknown option %s (see refsph --help)", arg), -1;
+    if (val == NULL) {
+      if (i + 1 >= argc) return snprintf(msg, MSG_LEN, "%s needs a value", name), -1;
+      val = argv[++i];
+    }
+    long lv;
+    if (!strcmp(name, "--ics")) {
+      o->ics = val;
+    } else if (!strcmp(name, "--out")) {
+      if (val[0] == '\0') return snprintf(msg, MSG_LEN, "--out is empty"), -1;
+      o->out = val;
+    } else if (!strcmp(name, "--t-end")) {
+      if (parse_double(val, &o->t_end))
+        return snprintf(msg, MSG_LEN, "--t-end is '%s', must be a finite number", val), -1;
+      o->has_t_end = 1;
+    } else if (!strcmp(name, "--dt")) {
+      if (parse_double(val, &o->dt) || !(o->dt > 0))
+        return snprintf(msg, MSG_LEN, "--dt is '%s', must be a number > 0", val), -1;
+    } else if (!strcmp(name, "--steps")) {
+      if (parse_long(val, 1, 1000000000L, &o->steps))
+        return snprintf(msg, MSG_LEN, "--steps is '%s', must be an integer >= 1", val), -1;
+    } else if (!strcmp(name, "--snapshots")) {
+      if (parse_long(val, 0, 100000L, &o->snapshots))
+        return snprintf(msg, MSG_LEN, "--snapshots is '%s', must be an integer >= 0", val), -1;
+    } else if (!strcmp(name, "--threads")) {
+      if (parse_long(val, 1, 64, &lv))
+        return snprintf(msg, MSG_LEN, "--threads is '%s', must be an integer from 1 to 64", val),
+               -1;
+      o->threads = (int)lv;
+    } else if (!strcmp(name, "--mode")) {
+      if ((o->mode = lookup(val, mode_names, 2)) < 0)
+        return snprintf(msg, MSG_LEN, "--mode is '%s', must be symmetric or deterministic", val),
+               -1;
+    } else { /* --set */
+      if (o->nsets >= MAX_SETS)
+        return snprintf(msg, MSG_LEN, "more than %d --set options", MAX_SETS), -1;
+      o->sets[o->nsets++] = val;
+    }
+  }
+  if (o->help || o->list_fields) return 0;
+  if (o->ics == NULL)
+    return snprintf(msg, MSG_LEN, "--ics FILE is required (see refsph --help)"), -1;
+  if (!o->has_t_end && o->steps == 0)
+    return snprintf(msg, MSG_LEN, "one of --t-end T or --steps K is required"), -1;
+  return 0;
+}
+
+/** @brief Apply one `--set NAME=VALUE` to @p p. @return 0, or -1 with @p msg set. */
+static int apply_set(struct refsph_params *p, const char *set, char *msg) {
+  const char *eq = strchr(set, '=');
+  if (eq == NULL || eq == set)
+    return snprintf(msg, MSG_LEN, "--set '%s' must be NAME=VALUE", set), -1;
+  const size_t len = (size_t)(eq - set);
+  const char *val = eq + 1;
+  for (size_t k = 0; k < NPARAM_DEFS; k++) {
+    const struct param_def *d = &param_defs[k];
+    if (strlen(d->name) != len || strncmp(d->name, set, len) != 0) continue;
+    char *field = (char *)p + d->offset;
+    double dv;
+    long lv;
+    int idx;
+    switch (d->kind) {
+      case PK_DOUBLE:
+        /* inf is allowed (h_max, dt_max): parse it apart from the finite numbers. */
+        if (!strcmp(val, "inf") || !strcmp(val, "+inf"))
+          dv = INFINITY;
+        else if (parse_double(val, &dv))
+          return snprintf(msg, MSG_LEN, "--set %s: '%s' is not a number", d->name, val), -1;
+        memcpy(field, &dv, sizeof dv);
+        return 0;
+      case PK_INT:
+        if (parse_long(val, -2147483647L, 2147483647L, &lv))
+          return snprintf(msg, MSG_LEN, "--set %s: '%s' is not an integer", d->name, val), -1;
+        idx = (int)lv;
+        memcpy(field, &idx, sizeof idx);
+        return 0;
+      case PK_U64: {
+        char *end;
+        errno = 0;
+        unsigned long long u = strtoull(val, &end, 10);
+        if (val[0] == '\0' || val[0] == '-' || *end != '\0' || errno == ERANGE)
+          return snprintf(msg, MSG_LEN, "--set %s: '%s' is not an integer >= 0", d->name, val),
+                 -1;
+        uint64_t u64 = (uint64_t)u;
+        memcpy(field, &u64, sizeof u64);
+        return 0;
+      }
+      case PK_KERNEL:
+        if ((idx = lookup(val, kernel_names, 2)) < 0)
+          return snprintf(msg, MSG_LEN, "--set kernel: '%s' must be cubic_spline or wendland_c2",
+                          val),
+                 -1;
+        memcpy(field, &idx, sizeof idx);
+        return 0;
+      default: /* PK_MODE */
+        if ((idx = lookup(val, mode_names, 2)) < 0)
+          return snprintf(msg, MSG_LEN, "--set mode: '%s' must be symmetric or deterministic",
+                          val),
+                 -1;
+        memcpy(field, &idx, sizeof idx);
+        return 0;
+    }
+  }
+  return snprintf(msg, MSG_LEN, "--set: unknown parameter '%.*s' (see refsph --help)",
+                  (int)len, set),
+         -1;
+}
+
+/** @brief Print the HDF5 names table as `field dataset U_M U_L U_t U_I U_T` lines. */
+static void list_fields(double gamma) {
+  size_t n;
+  const struct io_field *t = io_field_table(&n);
+  for (size_t k = 0; k < n; k++) {
+    double e[5];
+    io_field_exponents(&t[k], gamma, e);
+    printf("%s %s %.17g %.17g %.17g %.17g %.17g\n", t[k].field, t[k].dataset, e[0], e[1], e[2],
+           e[3], e[4]);
+  }
+}
+
+/** @brief Create directory @p path and its parents (like mkdir -p). @return 0 or -1. */
+static int make_dirs(const char *path, char *msg) {
+  char buf[1024];
+  if (snprintf(buf, sizeof buf, "%s", path) >= (int)sizeof buf)
+    return snprintf(msg, MSG_LEN, "--out %.100s...: path too long", path), -1;
+  for (char *p = buf + 1;; p++) {
+    const int end = *p == '\0';
+    if (*p == '/' || end) {
+      *p = '\0';
+      struct stat st;
+      if (mkdir(buf, 0777) != 0 && errno != EEXIST)
+        return snprintf(msg, MSG_LEN, "cannot create directory %.512s: %.200s", buf,
+                        strerror(errno)),
+               -1;
+      if (stat(buf, &st) != 0 || !S_ISDIR(st.st_mode))
+        return snprintf(msg, MSG_LEN, "--out %.400s: %.400s is not a directory", path, buf), -1;
+      if (end) return 0;
+      *p = '/';
+    }
+  }
+}
+
+/** @brief Seconds on a monotonic clock. */
+static double now(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/** What a run writes snapshots from. */
+struct run {
+  struct refsph_engine *e;    /*!< the engine */
+  const struct io_ics *ics;   /*!< the initial conditions (ids, units) */
+  struct refsph_params params; /*!< the parameters the engine was created with */
+  const struct options *opt;  /*!< the command line */
+  double *buf[IO_FIELD_COUNT]; /*!< one array per field, filled from the engine */
+  struct io_param ps[NPARAM_DEFS + 12]; /*!< `/Parameters` entries */
+  size_t nps;                 /*!< their number */
+  int written;                /*!< snapshots written so far */
+  double io_time;             /*!< seconds spent writing snapshots */
+};
+
+/** @brief Fill the `/Parameters` entries: every parameter plus the run's options. */
+static void run_parameters(struct run *r) {
+  const struct refsph_params *p = &r->params;
+  size_t n = 0;
+  r->ps[n++] = (struct io_param){.name = "dim", .type = IO_PARAM_INT, .count = 1, .i = {p->dim}};
+  r->ps[n++] = (struct io_param){.name = "box", .type = IO_PARAM_DOUBLE, .count = 3,
+                                 .d = {p->box[0], p->box[1], p->box[2]}};
+  for (size_t k = 0; k < NPARAM_DEFS; k++) {
+    const struct param_def *d = &param_defs[k];
+    const char *field = (const char *)p + d->offset;
+    struct io_param q = {.name = d->name, .count = 1};
+    int iv;
+    uint64_t uv;
+    switch (d->kind) {
+      case PK_DOUBLE:
+        q.type = IO_PARAM_DOUBLE;
+        memcpy(&q.d[0], field, sizeof(double));
+        break;
+      case PK_INT:
+        q.type = IO_PARAM_INT;
+        memcpy(&iv, field, sizeof iv);
+        q.i[0] = iv;
+        break;
+      case PK_U64:
+        q.type = IO_PARAM_INT; /* stored as int64: a seed keeps its bits */
+        memcpy(&uv, field, sizeof uv);
+        q.i[0] = (int64_t)uv;
+        break;
+      default:
+        memcpy(&iv, field, sizeof iv);
+        q.type = IO_PARAM_STRING;
+        q.text = d->kind == PK_KERNEL ? (iv == 1 ? kernel_names[1] : kernel_names[0])
+                                      : (iv == 1 ? mode_names[1] : mode_names[0]);
+    }
+    r->ps[n++] = q;
+  }
+  r->ps[n++] = (struct io_param){.name = "engine", .type = IO_PARAM_STRING, .text = "c"};
+  r->ps[n++] = (struct io_param){.name = "ics", .type = IO_PARAM_STRING, .text = r->opt->ics};
+  if (r->opt->has_t_end)
+    r->ps[n++] = (struct io_param){.name = "t_end", .type = IO_PARAM_DOUBLE, .count = 1,
+                                   .d = {r->opt->t_end}};
+  if (r->opt->steps > 0)
+    r->ps[n++] = (struct io_param){.name = "steps", .type = IO_PARAM_INT, .count = 1,
+                                   .i = {r->opt->steps}};
+  if (r->opt->dt > 0)
+    r->ps[n++] = (struct io_param){.name = "fixed_dt", .type = IO_PARAM_DOUBLE, .count = 1,
+                                   .d = {r->opt->dt}};
+  r->ps[n++] = (struct io_param){.name = "snapshots", .type = IO_PARAM_INT, .count = 1,
+                                 .i = {r->opt->snapshots}};
+  r->nps = n;
+}
+
+/** @brief Write the engine's current state as snapshot number r->written. */
+static int write_snapshot(struct run *r, char *msg) {
+  const double t0 = now();
+  size_t nt;
+  const struct io_field *t = io_field_table(&nt);
+  struct io_snapshot s;
+  memset(&s, 0, sizeof s);
+  s.n = r->ics->n;
+  s.time = refsph_engine_time(r->e);
+  s.dt = refsph_engine_dt(r->e);
+  s.params = r->params;
+  s.units = r->ics->units;
+  s.id = r->ics->id;
+  s.parameters = r->ps;
+  s.nparameters = r->nps;
+  for (size_t k = 0; k < nt; k++) {
+    if (k == IO_FIELD_ID || k == IO_FIELD_ENTROPY) continue;
+    if (refsph_engine_get_field(r->e, t[k].field, r->buf[k]) != REFSPH_OK)
+      return snprintf(msg, MSG_LEN, "cannot read field %s from the engine: %s", t[k].field,
+                      refsph_errmsg(r->e)),
+             -1;
+    s.field[k] = r->buf[k];
+  }
+  char path[4096], err[MSG_LEN];
+  snprintf(path, sizeof path, "%s/snapshot_%04d.hdf5", r->opt->out, r->written);
+  if (io_write_snapshot(path, &s, err, sizeof err) != REFSPH_OK)
+    return snprintf(msg, MSG_LEN, "%s", err), -1;
+  if (!r->opt->quiet) printf("snapshot %s at t = %.9g\n", path, s.time);
+  r->written++;
+  r->io_time += now() - t0;
+  return 0;
+}
+
+/** @brief Exit code for an engine status before the run (bad input) or during it. */
+static int exit_code(int status, int before_run) {
+  if (status == REFSPH_OK) return EXIT_OK;
+  if (before_run && (status == REFSPH_EINVAL || status == REFSPH_EIO)) return EXIT_USAGE;
+  return EXIT_FAILED;
+}
+
+/** @brief Time of intermediate output @p j of a run to --t-end with K >= 2 outputs. */
+static double output_time(const struct options *o, double t_start, long j) {
+  return t_start + (double)j * (o->t_end - t_start) / (double)(o->snapshots - 1);
+}
+
+/**
+ * @brief Step the engine to the end, writing the snapshots on the way.
+ *
+ * With K = --snapshots >= 2, outputs 0 .. K-2 are intermediate: output j is due at
+ * t_start + j (t_end - t_start)/(K-1) (the step is clamped to land on it), or
+ * without --t-end after step round(j steps/(K-1)); output K-1 is the final state,
+ * also when --steps ends a run to --t-end early. K = 1 writes the final state only.
+ *
+ * @return an exit code, with @p msg set on failure
+ */
+static int run_steps(struct run *r, char *msg) {
+  const struct options *o = r->opt;
+  const double t_start = refsph_engine_time(r->e);
+  const long k_out = o->snapshots, n_mid = k_out >= 2 ? k_out - 1 : 0;
+  long next = 0; /* next intermediate output */
+  double wall = 0, tasked = 0, untasked = 0;
+  long step = 0;
+  for (;;) {
+    const double t = refsph_engine_time(r->e);
+    while (next < n_mid &&
+           (o->has_t_end ? t >= output_time(o, t_start, next)
+                         : 2 * step * n_mid >= 2 * next * o->steps - n_mid)) {
+      if (write_snapshot(r, msg)) return EXIT_FAILED;
+      next++;
+    }
+    if ((o->has_t_end && t >= o->t_end) || (o->steps > 0 && step >= o->steps)) break;
+
+    /* The step: CFL (or fixed), clamped to the next output time and to t_end. */
+    double dt = o->dt > 0 ? o->dt : refsph_engine_dt(r->e);
+    double target = INFINITY;
+    if (o->has_t_end) target = next < n_mid ? output_time(o, t_start, next) : o->t_end;
+    const int clamped = t + dt >= target;
+    if (clamped) dt = target - t;
+    if (!(dt > 0) || !isfinite(dt))
+      return snprintf(msg, MSG_LEN, "time step is %g at t = %.17g (step %ld): cannot go on", dt,
+                      t, step + 1),
+             EXIT_FAILED;
+    int status = refsph_engine_step(r->e, dt);
+    if (status != REFSPH_OK)
+      return snprintf(msg, MSG_LEN, "step %ld at t = %.17g: %s", step + 1, t,
+                      refsph_errmsg(r->e)),
+             EXIT_FAILED;
+    /* Land exactly on the target, not one rounding short of it. */
+    if (clamped) refsph_engine_set_time(r->e, target);
+    step++;
+    struct refsph_step_stats st;
+    if (refsph_engine_stats(r->e, &st) == REFSPH_OK) {
+      wall += st.wall;
+      tasked += st.tasked;
+      untasked += st.untasked;
+      if (!o->quiet)
+        printf("step %6ld  t = %.9e  dt = %.3e  wall = %.3f ms  tasks = %d%s\n", step,
+               refsph_engine_time(r->e), dt, 1e3 * st.wall, st.ntasks,
+               st.rebuilt ? "  (rebuilt)" : "");
+    }
+  }
+  if (k_out > 0 && write_snapshot(r, msg)) return EXIT_FAILED;
+  printf("refsph: %ld steps, t = %.9g -> %.9g, %zu particles, %d thread%s (%s): engine %.3f s "
+         "(%.3f ms/step; tasks %.3f s, other phases %.3f s), %d snapshots in %.3f s\n",
+         step, t_start, refsph_engine_time(r->e), r->ics->n, r->params.threads,
+         r->params.threads == 1 ? "" : "s", mode_names[r->params.mode == 1], wall,
+         step ? 1e3 * wall / (double)step : 0.0, tasked, untasked, r->written, r->io_time);
+  return EXIT_OK;
+}
+
+/** @brief Report @p msg on stderr and return @p code. */
+static int fail(int code, const char *msg) {
+  fprintf(stderr, "refsph: %s\n", msg);
+  return code;
+}
+
+int main(int argc, char **argv) {
+  struct options opt;
+  char msg[MSG_LEN] = "";
+  if (parse_options(argc, argv, &opt, msg)) return fail(EXIT_USAGE, msg);
+  if (opt.help) {
+    usage(stdout);
+    return EXIT_OK;
+  }
+
+  struct refsph_params params;
+  refsph_params_default(&params);
+  for (int k = 0; k < opt.nsets; k++)
+    if (apply_set(&params, opt.sets[k], msg)) return fail(EXIT_USAGE, msg);
+  if (opt.list_fields) {
+    list_fields(params.gamma);
+    return EXIT_OK;
+  }
+  if (opt.threads > 0) params.threads = opt.threads;
+  if (opt.mode >= 0) params.mode = opt.mode;
+
+  const double t_read = now();
+  struct io_ics ics;
+  int status = io_read_ics(opt.ics, &ics, msg, sizeof msg);
+  if (status != REFSPH_OK) return fail(status == REFSPH_ENOMEM ? EXIT_FAILED : EXIT_USAGE, msg);
+  params.dim = ics.dim;
+  memcpy(params.box, ics.box, sizeof params.box);
+  const double t_start = ics.has_time ? ics.time : 0.0;
+  int code = EXIT_OK;
+  struct run r;
+  memset(&r, 0, sizeof r);
+  r.ics = &ics;
+  r.opt = &opt;
+  r.params = params;
+  if (opt.has_t_end && !(opt.t_end > t_start)) {
+    snprintf(msg, sizeof msg, "--t-end %.17g is not after the start time %.17g of %s",
+             opt.t_end, t_start, opt.ics);
+    code = fail(EXIT_USAGE, msg);
+    goto done;
+  }
+  status = refsph_engine_create(&params, ics.n, ics.id, ics.x, ics.v, ics.m, ics.h, ics.u, &r.e,
+                                msg, sizeof msg);
+  if (status != REFSPH_OK) {
+    code = fail(exit_code(status, 1), msg);
+    goto done;
+  }
+  refsph_engine_set_time(r.e, t_start);
+  const double t_init = now();
+  if ((status = refsph_engine_initialise(r.e)) != REFSPH_OK) {
+    snprintf(msg, sizeof msg, "initialising at t = %.17g: %s", t_start, refsph_errmsg(r.e));
+    code = fail(exit_code(status, 1), msg);
+    goto done;
+  }
+  if (!opt.quiet)
+    printf("refsph: %s: %zu particles, %dD, box %g x %g x %g; read %.3f s, initialised %.3f s\n",
+           opt.ics, ics.n, ics.dim, ics.box[0], ics.box[1], ics.box[2], t_init - t_read,
+           now() - t_init);
+  if (opt.snapshots > 0) {
+    if (make_dirs(opt.out, msg)) {
+      code = fail(EXIT_USAGE, msg);
+      goto done;
+    }
+    size_t nt;
+    const struct io_field *t = io_field_table(&nt);
+    for (size_t k = 0; k < nt; k++)
+      if ((r.buf[k] = malloc(ics.n * (size_t)t[k].components * sizeof(double))) == NULL) {
+        code = fail(EXIT_FAILED, "out of memory for the snapshot buffers");
+        goto done;
+      }
+  }
+  run_parameters(&r);
+  if ((code = run_steps(&r, msg)) != EXIT_OK) fail(code, msg);
+
+done:
+  for (int k = 0; k < IO_FIELD_COUNT; k++) free(r.buf[k]);
+  refsph_engine_destroy(r.e);
+  io_ics_clean(&ics);
+  return code;
+}
