@@ -134,6 +134,8 @@ double refsph_engine_dt(const struct refsph_engine *e);
 double refsph_engine_time(const struct refsph_engine *e);
 /** @brief Set the current time. */
 void refsph_engine_set_time(struct refsph_engine *e, double t);
+/** @brief Set the time step the state asks for (e.g. a lockstep state's dt). */
+void refsph_engine_set_dt(struct refsph_engine *e, double dt);
 /** @brief Number of particles. */
 size_t refsph_engine_count(const struct refsph_engine *e);
 

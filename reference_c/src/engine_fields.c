@@ -1,0 +1,326 @@
+/**
+ * @file engine_fields.c
+ * @brief Parameters, input validation (the words of docs/conventions.md "Bad input"
+ * and jaxsph/checks.py), and copying fields in and out by creation index.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stddef.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "engine.h"
+
+/** Axis names of messages. */
+static const char *const engine_axis[3] = {"x", "y", "z"};
+/** Velocity component names of messages. */
+static const char *const engine_vaxis[3] = {"v_x", "v_y", "v_z"};
+
+/** One particle field: name, components, where it lives in struct part. */
+struct engine_field {
+  const char *name; /*!< conventions.md spelling */
+  int comps;        /*!< 1 or 3 */
+  size_t offset;    /*!< offsetof(struct part, ...) of the first double */
+};
+
+/** The particle fields, in conventions.md order ("id" is handled apart). */
+static const struct engine_field engine_fields[] = {
+    {"x", 3, offsetof(struct part, x)},
+    {"v", 3, offsetof(struct part, v)},
+    {"m", 1, offsetof(struct part, m)},
+    {"h", 1, offsetof(struct part, h)},
+    {"u", 1, offsetof(struct part, u)},
+    {"rho", 1, offsetof(struct part, density.rho)},
+    {"rho_dh", 1, offsetof(struct part, density.rho_dh)},
+    {"wcount", 1, offsetof(struct part, density.wcount)},
+    {"wcount_dh", 1, offsetof(struct part, density.wcount_dh)},
+    {"div_v", 1, offsetof(struct part, density.div_v)},
+    {"rot_v", 3, offsetof(struct part, density.rot_v)},
+    {"pressure", 1, offsetof(struct part, force.pressure)},
+    {"soundspeed", 1, offsetof(struct part, force.soundspeed)},
+    {"f_gradh", 1, offsetof(struct part, force.f_gradh)},
+    {"balsara", 1, offsetof(struct part, force.balsara)},
+    {"a_hydro", 3, offsetof(struct part, force.a_hydro)},
+    {"u_dt", 1, offsetof(struct part, force.u_dt)},
+    {"h_dt", 1, offsetof(struct part, force.h_dt)},
+    {"v_sig", 1, offsetof(struct part, force.v_sig)},
+};
+
+/** @brief The field called @p name, or NULL. */
+static const struct engine_field *engine_find_field(const char *name) {
+  if (name == NULL) return NULL;
+  for (size_t f = 0; f < sizeof engine_fields / sizeof engine_fields[0]; f++)
+    if (strcmp(engine_fields[f].name, name) == 0) return &engine_fields[f];
+  return NULL;
+}
+
+void refsph_params_default(struct refsph_params *p) {
+  memset(p, 0, sizeof *p);
+  p->dim = 3;
+  p->box[0] = p->box[1] = p->box[2] = 1.0;
+  p->kernel = REFSPH_KERNEL_CUBIC_SPLINE;
+  p->eta = 1.2348;
+  p->h_tolerance = 1e-12;
+  p->max_h_iterations = 50;
+  p->h_min = 0.0;
+  p->h_max = INFINITY;
+  p->gamma = 5.0 / 3.0;
+  p->alpha = 0.8;
+  p->cfl = 0.1;
+  p->max_volume_change = 1.4;
+  p->dt_max = INFINITY;
+  p->threads = 1;
+  p->mode = REFSPH_MODE_SYMMETRIC;
+  p->chaos = 0;
+  p->chaos_seed = 0;
+  p->max_parts_per_cell = 400;
+  p->task_dump = 0;
+}
+
+int refsph_field_components(const char *name) {
+  if (name != NULL && strcmp(name, "id") == 0) return 1;
+  const struct engine_field *f = engine_find_field(name);
+  return f ? f->comps : 0;
+}
+
+int engine_check_params(const struct refsph_params *p, struct error *err) {
+  char a[32], b[32], c[32];
+  if (p->dim < 1 || p->dim > 3)
+    return error_set(err, REFSPH_EINVAL, "dim is %d, must be 1, 2 or 3", p->dim);
+  if (p->kernel != REFSPH_KERNEL_CUBIC_SPLINE && p->kernel != REFSPH_KERNEL_WENDLAND_C2)
+    return error_set(err, REFSPH_EINVAL,
+                     "kernel is %d, must be one of cubic_spline (0), wendland_c2 (1)", p->kernel);
+  for (int k = 0; k < 3; k++)
+    if (!isfinite(p->box[k]) || !(p->box[k] > 0.0))
+      return error_set(err, REFSPH_EINVAL, "box is [%s, %s, %s], must be 3 finite positive sides",
+                       error_repr(a, p->box[0]), error_repr(b, p->box[1]),
+                       error_repr(c, p->box[2]));
+  const struct {
+    const char *name;
+    double val, low;
+  } gt[] = {{"eta", p->eta, 0.0},
+            {"gamma", p->gamma, 1.0},
+            {"cfl", p->cfl, 0.0},
+            {"h_tolerance", p->h_tolerance, 0.0},
+            {"max_volume_change", p->max_volume_change, 1.0},
+            {"dt_max", p->dt_max, 0.0}};
+  for (size_t i = 0; i < sizeof gt / sizeof gt[0]; i++)
+    if (!(gt[i].val > gt[i].low))
+      return error_set(err, REFSPH_EINVAL, "%s is %s, must be > %s", gt[i].name,
+                       error_repr(a, gt[i].val), error_repr(b, gt[i].low));
+  if (!(p->alpha >= 0.0))
+    return error_set(err, REFSPH_EINVAL, "alpha is %s, must be >= 0", error_repr(a, p->alpha));
+  if (!(0.0 <= p->h_min && p->h_min < p->h_max))
+    return error_set(err, REFSPH_EINVAL, "h_min, h_max are %s, %s: need 0 <= h_min < h_max",
+                     error_repr(a, p->h_min), error_repr(b, p->h_max));
+  if (p->max_h_iterations < 1)
+    return error_set(err, REFSPH_EINVAL, "max_h_iterations is %d, must be >= 1",
+                     p->max_h_iterations);
+  if (p->threads < 1)
+    return error_set(err, REFSPH_EINVAL, "threads is %d, must be >= 1", p->threads);
+  if (p->threads > 64)
+    return error_set(err, REFSPH_EINVAL, "threads is %d, must be <= 64", p->threads);
+  if (p->mode != REFSPH_MODE_SYMMETRIC && p->mode != REFSPH_MODE_DETERMINISTIC)
+    return error_set(err, REFSPH_EINVAL,
+                     "mode is %d, must be one of symmetric (0), deterministic (1)", p->mode);
+  if (p->max_parts_per_cell < 1)
+    return error_set(err, REFSPH_EINVAL, "max_parts_per_cell is %d, must be >= 1",
+                     p->max_parts_per_cell);
+  return REFSPH_OK;
+}
+
+/** Context of the duplicate-id search. */
+struct engine_id_index {
+  int64_t id;   /*!< particle id */
+  size_t index; /*!< its array index */
+};
+
+/** @brief Order by (id, index) (qsort). */
+static int engine_cmp_id(const void *pa, const void *pb) {
+  const struct engine_id_index *a = pa, *b = pb;
+  if (a->id != b->id) return a->id < b->id ? -1 : 1;
+  return (a->index > b->index) - (a->index < b->index);
+}
+
+/** @brief Report the smallest duplicated id with (up to 4 of) its indices. */
+static int engine_check_unique(size_t n, const int64_t *id, struct error *err) {
+  struct engine_id_index *s = malloc((n > 0 ? n : 1) * sizeof *s);
+  if (s == NULL) return error_set(err, REFSPH_ENOMEM, "out of memory checking %zu ids", n);
+  for (size_t i = 0; i < n; i++) {
+    s[i].id = id[i];
+    s[i].index = i;
+  }
+  qsort(s, n, sizeof *s, engine_cmp_id);
+  int status = REFSPH_OK;
+  for (size_t i = 1; i < n; i++) {
+    if (s[i].id != s[i - 1].id) continue;
+    size_t first = i - 1, last = i;
+    while (last + 1 < n && s[last + 1].id == s[first].id) last++;
+    char where[160] = "";
+    for (size_t q = first; q <= last && q < first + 4; q++) {
+      char num[32];
+      snprintf(num, sizeof num, "%s%zu", q > first ? ", " : "", s[q].index);
+      strncat(where, num, sizeof where - strlen(where) - 1);
+    }
+    status = error_set(err, REFSPH_EINVAL, "id %lld is used by %zu particles (at indices %s%s), "
+                       "ids must be unique", (long long)s[first].id, last - first + 1, where,
+                       last - first + 1 > 4 ? ", ..." : "");
+    break;
+  }
+  free(s);
+  return status;
+}
+
+int engine_check_particles(const struct refsph_params *p, const struct kernel *k, size_t n,
+                           const int64_t *id, const double *x, const double *v,
+                           const double *m, const double *h, const double *u,
+                           struct error *err) {
+  char a[32], b[32];
+  const int dim = p->dim;
+  if (n == 0) return error_set(err, REFSPH_EINVAL, "no particles (N = 0), need at least one");
+  const struct {
+    const char *name;
+    const double *arr;
+    int comps;
+  } f[5] = {{"x", x, 3}, {"v", v, 3}, {"m", m, 1}, {"h", h, 1}, {"u", u, 1}};
+  for (int q = 0; q < 5; q++) {
+    if (f[q].arr == NULL) continue;
+    for (size_t i = 0; i < n * (size_t)f[q].comps; i++) {
+      if (isfinite(f[q].arr[i])) continue;
+      const size_t pi = i / (size_t)f[q].comps;
+      const int c = (int)(i % (size_t)f[q].comps);
+      const char *comp = f[q].comps == 1 ? f[q].name : q == 0 ? engine_axis[c] : engine_vaxis[c];
+      return error_set(err, REFSPH_EINVAL, "%s of particle %lld is %s, must be finite", comp,
+                       (long long)id[pi], error_fmt(a, f[q].arr[i]));
+    }
+  }
+  const struct {
+    const char *name;
+    const double *arr;
+    int strict;
+  } pos[3] = {{"m", m, 1}, {"h", h, 1}, {"u", u, 0}};
+  for (int q = 0; q < 3; q++) {
+    if (pos[q].arr == NULL) continue;
+    for (size_t i = 0; i < n; i++)
+      if (pos[q].strict ? !(pos[q].arr[i] > 0.0) : !(pos[q].arr[i] >= 0.0))
+        return error_set(err, REFSPH_EINVAL, "%s of particle %lld is %s, must be %s",
+                         pos[q].name, (long long)id[i], error_fmt(a, pos[q].arr[i]),
+                         pos[q].strict ? "> 0" : ">= 0");
+  }
+  for (size_t i = 0; i < n; i++)
+    if (id[i] < 0)
+      return error_set(err, REFSPH_EINVAL, "id of particle %lld is %lld, must be >= 0",
+                       (long long)id[i], (long long)id[i]);
+  for (int q = 0; q < 2; q++) {
+    const double *arr = q == 0 ? x : v;
+    if (arr == NULL) continue;
+    for (size_t i = 0; i < n; i++)
+      for (int c = dim; c < 3; c++)
+        if (arr[3 * i + (size_t)c] != 0.0)
+          return error_set(err, REFSPH_EINVAL, "Dimension is %d but particle %lld has %s = %s, "
+                           "must be 0", dim, (long long)id[i],
+                           q == 0 ? engine_axis[c] : engine_vaxis[c],
+                           error_fmt(a, arr[3 * i + (size_t)c]));
+  }
+  if (x != NULL)
+    for (int c = 0; c < dim; c++)
+      for (size_t i = 0; i < n; i++) {
+        const double xc = x[3 * i + (size_t)c];
+        if (xc < 0.0 || xc >= p->box[c])
+          return error_set(err, REFSPH_EINVAL, "%s of particle %lld is %s, must be in [0, %s)",
+                           engine_axis[c], (long long)id[i], error_fmt(a, xc),
+                           error_fmt(b, p->box[c]));
+      }
+  if (h != NULL) {
+    int kmin = 0;
+    for (int c = 1; c < dim; c++)
+      if (p->box[c] < p->box[kmin]) kmin = c;
+    const double half = p->box[kmin] / 2.0;
+    for (size_t i = 0; i < n; i++)
+      if (k->gamma * h[i] >= half)
+        return error_set(err, REFSPH_EINVAL, "h of particle %lld is %s, must be < %.6g (search "
+                         "radius gamma_K h = %.6g must be < L/2 = %s on axis %s)",
+                         (long long)id[i], error_fmt(a, h[i]), half / k->gamma,
+                         k->gamma * h[i], error_fmt(b, half), engine_axis[kmin]);
+  }
+  return engine_check_unique(n, id, err);
+}
+
+int refsph_engine_get_field(const struct refsph_engine *e, const char *name, double *out) {
+  if (e == NULL || out == NULL) return REFSPH_EINVAL;
+  const struct space *s = &e->s;
+  if (name != NULL && strcmp(name, "id") == 0) {
+    for (size_t i = 0; i < s->nparts; i++) out[s->parts[i].index] = (double)s->parts[i].id;
+    return REFSPH_OK;
+  }
+  const struct engine_field *f = engine_find_field(name);
+  if (f == NULL)
+    return error_set((struct error *)&e->err, REFSPH_EINVAL, "unknown field '%s'",
+                     name ? name : "(null)");
+  for (size_t i = 0; i < s->nparts; i++) {
+    const double *src = (const double *)((const char *)&s->parts[i] + f->offset);
+    for (int c = 0; c < f->comps; c++) out[s->parts[i].index * (size_t)f->comps + (size_t)c] = src[c];
+  }
+  return REFSPH_OK;
+}
+
+int refsph_engine_set_field(struct refsph_engine *e, const char *name, const double *in) {
+  if (e == NULL) return REFSPH_EINVAL;
+  if (in == NULL) return error_set(&e->err, REFSPH_EINVAL, "no values given for field '%s'",
+                                   name ? name : "(null)");
+  struct space *s = &e->s;
+  const size_t n = s->nparts;
+  const int is_id = name != NULL && strcmp(name, "id") == 0;
+  const struct engine_field *f = is_id ? NULL : engine_find_field(name);
+  if (!is_id && f == NULL)
+    return error_set(&e->err, REFSPH_EINVAL, "unknown field '%s'", name ? name : "(null)");
+  int64_t *ids = calloc(n, sizeof *ids);
+  if (ids == NULL) return error_set(&e->err, REFSPH_ENOMEM, "out of memory setting '%s'", name);
+  int status = REFSPH_OK;
+  char a[32];
+  if (is_id) {
+    for (size_t i = 0; i < n; i++) {
+      if (!(in[i] >= -9.2e18 && in[i] <= 9.2e18 && in[i] == floor(in[i]))) {
+        status = error_set(&e->err, REFSPH_EINVAL, "id at index %zu is %s, must be an integer",
+                           i, error_fmt(a, in[i]));
+        goto done;
+      }
+      ids[i] = (int64_t)in[i];
+    }
+    status = engine_check_particles(&e->params, &e->kernel, n, ids, NULL, NULL, NULL, NULL, NULL,
+                                    &e->err);
+    if (status == REFSPH_OK)
+      for (size_t i = 0; i < n; i++) s->parts[i].id = ids[s->parts[i].index];
+    goto done;
+  }
+  for (size_t i = 0; i < n; i++) ids[s->parts[i].index] = s->parts[i].id;
+  const int ic = strcmp(name, "x") == 0 || strcmp(name, "v") == 0 || strcmp(name, "m") == 0 ||
+                 strcmp(name, "h") == 0 || strcmp(name, "u") == 0;
+  if (ic) {
+    status = engine_check_particles(&e->params, &e->kernel, n, ids,
+                                    strcmp(name, "x") == 0 ? in : NULL,
+                                    strcmp(name, "v") == 0 ? in : NULL,
+                                    strcmp(name, "m") == 0 ? in : NULL,
+                                    strcmp(name, "h") == 0 ? in : NULL,
+                                    strcmp(name, "u") == 0 ? in : NULL, &e->err);
+  } else {
+    for (size_t i = 0; i < n * (size_t)f->comps && status == REFSPH_OK; i++)
+      if (!isfinite(in[i]))
+        status = error_set(&e->err, REFSPH_EINVAL, "%s of particle %lld is %s, must be finite",
+                           name, (long long)ids[i / (size_t)f->comps], error_fmt(a, in[i]));
+  }
+  if (status != REFSPH_OK) goto done;
+  for (size_t i = 0; i < n; i++) {
+    struct part *p = &s->parts[i];
+    double *dst = (double *)((char *)p + f->offset);
+    for (int c = 0; c < f->comps; c++) dst[c] = in[p->index * (size_t)f->comps + (size_t)c];
+    /* The state handed in is synchronised: predicted = full. */
+    if (strcmp(name, "v") == 0) memcpy(p->v_pred, p->v, sizeof p->v);
+    if (strcmp(name, "u") == 0) p->u_pred = p->u;
+  }
+  if (strcmp(name, "x") == 0 || strcmp(name, "h") == 0) e->need_rebuild = true;
+
+done:
+  free(ids);
+  return status;
+}

@@ -1,0 +1,133 @@
+/**
+ * @file runner.c
+ * @brief Runner scratch and the task dispatch: what each task type runs.
+ */
+#include "runner.h"
+
+#include <stdlib.h>
+#include <string.h>
+
+#include "engine.h"
+#include "refsph.h"
+#include "task.h"
+
+/** @brief Free a cache's arrays. */
+static void runner_cache_clean(struct cache *c) {
+  free(c->idx);
+  free(c->x);
+  free(c->y);
+  free(c->z);
+  free(c->vx);
+  free(c->vy);
+  free(c->vz);
+  free(c->m);
+  free(c->H2);
+  free(c->Hinv);
+  free(c->dacc);
+  free(c->fin);
+  free(c->facc);
+  memset(c, 0, sizeof *c);
+}
+
+/** @brief Allocate a cache for @p cap particles. @return 0 or REFSPH_ENOMEM */
+static int runner_cache_init(struct cache *c, int cap) {
+  const size_t n = (size_t)(cap > 0 ? cap : 1);
+  runner_cache_clean(c);
+  c->idx = malloc(n * sizeof *c->idx);
+  c->x = malloc(n * sizeof *c->x);
+  c->y = malloc(n * sizeof *c->y);
+  c->z = malloc(n * sizeof *c->z);
+  c->vx = malloc(n * sizeof *c->vx);
+  c->vy = malloc(n * sizeof *c->vy);
+  c->vz = malloc(n * sizeof *c->vz);
+  c->m = malloc(n * sizeof *c->m);
+  c->H2 = malloc(n * sizeof *c->H2);
+  c->Hinv = malloc(n * sizeof *c->Hinv);
+  c->dacc = malloc(n * sizeof *c->dacc);
+  c->fin = malloc(n * sizeof *c->fin);
+  c->facc = malloc(n * sizeof *c->facc);
+  if (!c->idx || !c->x || !c->y || !c->z || !c->vx || !c->vy || !c->vz || !c->m || !c->H2 ||
+      !c->Hinv || !c->dacc || !c->fin || !c->facc) {
+    runner_cache_clean(c);
+    return REFSPH_ENOMEM;
+  }
+  c->cap = cap;
+  return REFSPH_OK;
+}
+
+int runner_reserve(struct runner *r, int cap) {
+  if (cap <= r->scratch_cap) return REFSPH_OK;
+  const size_t n = (size_t)cap;
+  free(r->list);
+  free(r->list_wide);
+  free(r->left);
+  free(r->right);
+  free(r->fin);
+  free(r->facc);
+  r->scratch_cap = 0;
+  r->list = malloc(n * sizeof *r->list);
+  r->list_wide = malloc(n * sizeof *r->list_wide);
+  r->left = malloc(n * sizeof *r->left);
+  r->right = malloc(n * sizeof *r->right);
+  r->fin = malloc(n * sizeof *r->fin);
+  r->facc = malloc(n * sizeof *r->facc);
+  if (!r->list || !r->list_wide || !r->left || !r->right || !r->fin || !r->facc) goto fail;
+  if (runner_cache_init(&r->ci, cap) != REFSPH_OK) goto fail;
+  if (runner_cache_init(&r->cj, cap) != REFSPH_OK) goto fail;
+  r->scratch_cap = cap;
+  return REFSPH_OK;
+
+fail:
+  runner_clean(r);
+  return REFSPH_ENOMEM;
+}
+
+void runner_clean(struct runner *r) {
+  if (r == NULL) return;
+  runner_cache_clean(&r->ci);
+  runner_cache_clean(&r->cj);
+  free(r->list);
+  free(r->list_wide);
+  free(r->left);
+  free(r->right);
+  free(r->fin);
+  free(r->facc);
+  r->list = r->list_wide = NULL;
+  r->left = r->right = NULL;
+  r->fin = NULL;
+  r->facc = NULL;
+  r->scratch_cap = 0;
+}
+
+void runner_run_task(void *ctx, int runner, struct task *t) {
+  struct refsph_engine *e = ctx;
+  struct runner *r = &e->runners[runner];
+  switch (t->type) {
+    case task_type_self:
+      if (t->subtype == task_subtype_density)
+        runner_doself_density(r, t->ci);
+      else
+        runner_doself_force(r, t->ci);
+      break;
+    case task_type_pair:
+      if (t->subtype == task_subtype_density)
+        runner_dopair_density(r, t->ci, t->cj);
+      else
+        runner_dopair_force(r, t->ci, t->cj);
+      break;
+    case task_type_ghost:
+      runner_do_ghost(r, t->ci);
+      break;
+    case task_type_gather:
+      if (t->subtype == task_subtype_density) {
+        const struct cell *c = &e->s.cells[t->ci];
+        for (int i = 0; i < c->count; i++) r->list[i] = (int)c->offset + i;
+        runner_gather_density(r, t->ci, r->list, c->count);
+      } else {
+        runner_gather_force(r, t->ci);
+      }
+      break;
+    default:
+      break;
+  }
+}

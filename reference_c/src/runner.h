@@ -1,0 +1,96 @@
+/**
+ * @file runner.h
+ * @brief Runners: the per-thread workers that execute tasks, with their scratch
+ * caches, and the loops each task type runs (SWIFT's runner_do* family).
+ *
+ * Pair loops copy the particles that can interact (those within reach of the other
+ * cell's box) into a small structure-of-arrays cache, loop over the cached pairs, and
+ * add the accumulated sums back to the particles at the end.
+ */
+#ifndef REFSPH_RUNNER_H
+#define REFSPH_RUNNER_H
+
+#include <stddef.h>
+
+#include "iact.h"
+#include "part.h"
+
+struct refsph_engine;
+struct task;
+struct hydro_props;
+
+/** Particles of one cell copied for a pair loop (capacity set before threads run). */
+struct cache {
+  int cap;                    /*!< allocated entries */
+  int n;                      /*!< entries in use */
+  int *idx;                   /*!< index of each entry in space.parts */
+  double *x, *y, *z;          /*!< positions */
+  double *vx, *vy, *vz;       /*!< predicted velocities */
+  double *m;                  /*!< masses */
+  double *H2;                 /*!< squared search radii */
+  double *Hinv;               /*!< 1/H */
+  struct part_density *dacc;  /*!< density accumulators */
+  struct force_in *fin;       /*!< force inputs */
+  struct force_acc *facc;     /*!< force accumulators */
+};
+
+/** One runner (thread of the task graph). Touched only by its own thread in a run. */
+struct runner {
+  struct refsph_engine *e; /*!< the engine */
+  int id;              /*!< runner (queue) index */
+  struct cache ci;     /*!< cache of the first cell */
+  struct cache cj;     /*!< cache of the second cell */
+  int *list;           /*!< ghost: particles still iterating */
+  int *list_wide;      /*!< ghost: those whose search radius outgrew the cells */
+  double *left;        /*!< ghost: lower bracket per particle of the cell */
+  double *right;       /*!< ghost: upper bracket per particle of the cell */
+  struct force_in *fin;   /*!< gather force: inputs of the cell's particles */
+  struct force_acc *facc; /*!< gather force: accumulators of the cell's particles */
+  int scratch_cap;     /*!< capacity of the arrays above */
+  int h_iterations;    /*!< most re-summations of an h solve in this run */
+};
+
+/** @brief Size the runner's scratch for cells of up to @p cap particles. @return 0 or ENOMEM */
+int runner_reserve(struct runner *r, int cap);
+
+/** @brief Free the runner's scratch; accepts a zeroed runner. */
+void runner_clean(struct runner *r);
+
+/** @brief Run task @p t (scheduler_task_fn; ctx is the engine). */
+void runner_run_task(void *ctx, int runner, struct task *t);
+
+/* Density loop (runner_density.c). */
+/** @brief Symmetric density sums within cell @p c (recursing into its children). */
+void runner_doself_density(struct runner *r, int c);
+/** @brief Symmetric density sums between cells @p ci and @p cj (recursing). */
+void runner_dopair_density(struct runner *r, int ci, int cj);
+/**
+ * @brief Gather: fresh density sums of the particles @p list (indices into space.parts)
+ * of task cell @p tc at their current h, over all neighbour cells in canonical order.
+ */
+void runner_gather_density(struct runner *r, int tc, const int *list, int n);
+/** @brief Fresh density sums of particle @p pi over every top cell in its (wide) reach. */
+void runner_density_wide(struct runner *r, int pi);
+
+/* Ghost (runner_ghost.c). */
+/**
+ * @brief One Newton/bisection update (docs/conventions.md steps 2–5) of a particle
+ * whose density was summed at p->h and finished by hydro_end_density.
+ * @param left,right the particle's bracket (updated)
+ * @param h_new receives the next h
+ * @return 1 if converged (keep p->h and its sums), 0 otherwise
+ */
+int runner_ghost_update(const struct hydro_props *hp, const struct part *p, double *left,
+                        double *right, double *h_new);
+/** @brief The h solve of every particle of task cell @p tc, then prepare force. */
+void runner_do_ghost(struct runner *r, int tc);
+
+/* Force loop (runner_force.c). */
+/** @brief Symmetric force sums within cell @p c. */
+void runner_doself_force(struct runner *r, int c);
+/** @brief Symmetric force sums between cells @p ci and @p cj. */
+void runner_dopair_force(struct runner *r, int ci, int cj);
+/** @brief Gather: force sums of every particle of task cell @p tc over its neighbours. */
+void runner_gather_force(struct runner *r, int tc);
+
+#endif /* REFSPH_RUNNER_H */

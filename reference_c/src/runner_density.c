@@ -1,0 +1,261 @@
+/**
+ * @file runner_density.c
+ * @brief Density loop (loop 1, equations.md §2): symmetric self/pair tasks with
+ * recursion into sub-cells, the deterministic gather over a cell's neighbours, and the
+ * wide search for a particle whose search radius outgrew the cells.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "engine.h"
+#include "runner.h"
+
+/** @brief Zero a density accumulator. */
+static void runner_density_zero(struct part_density *d) { memset(d, 0, sizeof *d); }
+
+/** @brief Add accumulator @p a to particle @p p's raw density sums. */
+static void runner_density_add(struct part *p, const struct part_density *a) {
+  struct part_density *d = &p->density;
+  d->rho += a->rho;
+  d->rho_dh += a->rho_dh;
+  d->wcount += a->wcount;
+  d->wcount_dh += a->wcount_dh;
+  d->div_v += a->div_v;
+  for (int k = 0; k < 3; k++) d->rot_v[k] += a->rot_v[k];
+  d->nngb += a->nngb;
+}
+
+/**
+ * @brief Copy the particles of @p cell that may interact with box @p other into @p c:
+ * those within max(own H, @p reach) + @p grow of it (all if other is NULL).
+ * @param own_h 0 for a gather, which must not read the h of the cached particles
+ * (their cell's ghost may be changing it): they are kept if within reach + grow
+ */
+static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
+                                 const struct cell *cell, const struct cell *other,
+                                 double reach, double grow, int own_h) {
+  const struct part *parts = e->s.parts + cell->offset;
+  const double gamma = e->kernel.gamma;
+  int n = 0;
+  for (int i = 0; i < cell->count; i++) {
+    const struct part *p = &parts[i];
+    const double H = own_h ? gamma * p->h : 0.0;
+    if (other != NULL &&
+        !cell_within(cell_point_dist2(&e->s.geom, other, p->x), fmax(H, reach) + grow))
+      continue;
+    c->idx[n] = (int)cell->offset + i;
+    c->x[n] = p->x[0];
+    c->y[n] = p->x[1];
+    c->z[n] = p->x[2];
+    c->vx[n] = p->v_pred[0];
+    c->vy[n] = p->v_pred[1];
+    c->vz[n] = p->v_pred[2];
+    c->m[n] = p->m;
+    c->H2[n] = H * H;
+    c->Hinv[n] = own_h ? 1.0 / H : 0.0;
+    runner_density_zero(&c->dacc[n]);
+    n++;
+  }
+  c->n = n;
+}
+
+/** @brief Symmetric density sums of a leaf with itself (self term included). */
+static void runner_doself_density_leaf(struct runner *r, const struct cell *cell) {
+  const struct refsph_engine *e = r->e;
+  const struct kernel *k = &e->kernel;
+  const struct cell_geom *g = &e->s.geom;
+  struct cache *c = &r->ci;
+  runner_cache_density(e, c, cell, NULL, 0.0, 0.0, 1);
+  for (int a = 0; a < c->n; a++) {
+    struct part_density acc = c->dacc[a];
+    iact_density_self(k, c->m[a], &acc);
+    for (int b = a + 1; b < c->n; b++) {
+      const double dx[3] = {cell_wrap(c->x[a] - c->x[b], g->box[0], g->half[0]),
+                            cell_wrap(c->y[a] - c->y[b], g->box[1], g->half[1]),
+                            cell_wrap(c->z[a] - c->z[b], g->box[2], g->half[2])};
+      const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+      if (r2 >= c->H2[a] && r2 >= c->H2[b]) continue;
+      const double dv[3] = {c->vx[a] - c->vx[b], c->vy[a] - c->vy[b], c->vz[a] - c->vz[b]};
+      iact_density(k, r2, dx, dv, c->m[a], c->m[b], c->H2[a], c->H2[b], c->Hinv[a],
+                   c->Hinv[b], &acc, &c->dacc[b]);
+    }
+    c->dacc[a] = acc;
+  }
+  for (int a = 0; a < c->n; a++) runner_density_add(&e->s.parts[c->idx[a]], &c->dacc[a]);
+}
+
+/** @brief Symmetric density sums between two leaves. */
+static void runner_dopair_density_leaf(struct runner *r, const struct cell *ci,
+                                       const struct cell *cj) {
+  const struct refsph_engine *e = r->e;
+  const struct kernel *k = &e->kernel;
+  const struct cell_geom *g = &e->s.geom;
+  const double gamma = k->gamma;
+  struct cache *a = &r->ci, *b = &r->cj;
+  runner_cache_density(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, 1);
+  if (a->n == 0) return;
+  runner_cache_density(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, 1);
+  if (b->n == 0) return;
+  for (int i = 0; i < a->n; i++) {
+    struct part_density acc = a->dacc[i];
+    const double xi = a->x[i], yi = a->y[i], zi = a->z[i];
+    for (int j = 0; j < b->n; j++) {
+      const double dx[3] = {cell_wrap(xi - b->x[j], g->box[0], g->half[0]),
+                            cell_wrap(yi - b->y[j], g->box[1], g->half[1]),
+                            cell_wrap(zi - b->z[j], g->box[2], g->half[2])};
+      const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+      if (r2 >= a->H2[i] && r2 >= b->H2[j]) continue;
+      const double dv[3] = {a->vx[i] - b->vx[j], a->vy[i] - b->vy[j], a->vz[i] - b->vz[j]};
+      iact_density(k, r2, dx, dv, a->m[i], b->m[j], a->H2[i], b->H2[j], a->Hinv[i],
+                   b->Hinv[j], &acc, &b->dacc[j]);
+    }
+    a->dacc[i] = acc;
+  }
+  for (int i = 0; i < a->n; i++) runner_density_add(&e->s.parts[a->idx[i]], &a->dacc[i]);
+  for (int j = 0; j < b->n; j++) runner_density_add(&e->s.parts[b->idx[j]], &b->dacc[j]);
+}
+
+void runner_dopair_density(struct runner *r, int ci, int cj) {
+  const struct refsph_engine *e = r->e;
+  const struct cell *a = &e->s.cells[ci], *b = &e->s.cells[cj];
+  if (a->count == 0 || b->count == 0) return;
+  const double reach = e->kernel.gamma * fmax(a->h_max, b->h_max) + a->dx_max + b->dx_max;
+  if (!cell_within(cell_box_dist2(&e->s.geom, a, b), reach)) return;
+  /* Recurse into the larger split cell; a leaf pair runs the cached double loop. */
+  if (a->split && (!b->split || a->count >= b->count)) {
+    for (int k = 0; k < a->nprogeny; k++) runner_dopair_density(r, a->progeny[k], cj);
+  } else if (b->split) {
+    for (int k = 0; k < b->nprogeny; k++) runner_dopair_density(r, ci, b->progeny[k]);
+  } else {
+    runner_dopair_density_leaf(r, a, b);
+  }
+}
+
+void runner_doself_density(struct runner *r, int c) {
+  const struct cell *cell = &r->e->s.cells[c];
+  if (cell->count == 0) return;
+  if (!cell->split) {
+    runner_doself_density_leaf(r, cell);
+    return;
+  }
+  for (int k = 0; k < cell->nprogeny; k++) {
+    runner_doself_density(r, cell->progeny[k]);
+    for (int l = k + 1; l < cell->nprogeny; l++)
+      runner_dopair_density(r, cell->progeny[k], cell->progeny[l]);
+  }
+}
+
+/** @brief Gather into @p list from one leaf (or recurse), in array order. */
+static void runner_gather_density_rec(struct runner *r, const struct cell *tc, int cb,
+                                      const int *list, int n, double H_max) {
+  const struct refsph_engine *e = r->e;
+  const struct cell *b = &e->s.cells[cb];
+  if (b->count == 0) return;
+  if (!cell_within(cell_box_dist2(&e->s.geom, tc, b), H_max + tc->dx_max + b->dx_max)) return;
+  if (b->split) {
+    for (int k = 0; k < b->nprogeny; k++)
+      runner_gather_density_rec(r, tc, b->progeny[k], list, n, H_max);
+    return;
+  }
+  const struct kernel *k = &e->kernel;
+  const struct cell_geom *g = &e->s.geom;
+  struct cache *c = &r->cj;
+  /* Only j within H_max of tc's box (grown by its drift) can be anyone's neighbour. */
+  runner_cache_density(e, c, b, tc, H_max + tc->dx_max, 0.0, 0);
+  if (c->n == 0) return;
+  for (int l = 0; l < n; l++) {
+    struct part *pi = &e->s.parts[list[l]];
+    const double H = k->gamma * pi->h, H2 = H * H, Hinv = 1.0 / H;
+    if (!cell_within(cell_point_dist2(g, b, pi->x), H + b->dx_max)) continue;
+    struct part_density acc = pi->density;
+    for (int j = 0; j < c->n; j++) {
+      if (c->idx[j] == list[l]) continue;
+      const double dx[3] = {cell_wrap(pi->x[0] - c->x[j], g->box[0], g->half[0]),
+                            cell_wrap(pi->x[1] - c->y[j], g->box[1], g->half[1]),
+                            cell_wrap(pi->x[2] - c->z[j], g->box[2], g->half[2])};
+      const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+      if (r2 >= H2) continue;
+      const double dv[3] = {pi->v_pred[0] - c->vx[j], pi->v_pred[1] - c->vy[j],
+                            pi->v_pred[2] - c->vz[j]};
+      iact_nonsym_density(k, sqrt(r2), dx, dv, c->m[j], Hinv, &acc);
+    }
+    pi->density = acc;
+  }
+}
+
+void runner_gather_density(struct runner *r, int tc, const int *list, int n) {
+  const struct refsph_engine *e = r->e;
+  const struct kernel *k = &e->kernel;
+  double H_max = 0.0;
+  for (int l = 0; l < n; l++) {
+    struct part *p = &e->s.parts[list[l]];
+    hydro_init_part(p);
+    iact_density_self(k, p->m, &p->density);
+    H_max = fmax(H_max, k->gamma * p->h);
+  }
+  const struct cell *tcell = &e->s.cells[tc];
+  const int slot = e->tcell_slot[tc];
+  for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
+    runner_gather_density_rec(r, tcell, e->ngb[q], list, n, H_max);
+}
+
+/** @brief Wide search: add the particles of cell @p cb's subtree in reach of @p pi. */
+static void runner_density_wide_rec(struct runner *r, int cb, int pi_index,
+                                    struct part_density *acc) {
+  const struct refsph_engine *e = r->e;
+  const struct cell *b = &e->s.cells[cb];
+  const struct part *pi = &e->s.parts[pi_index];
+  const struct kernel *k = &e->kernel;
+  const struct cell_geom *g = &e->s.geom;
+  const double H = k->gamma * pi->h;
+  if (b->count == 0 || !cell_within(cell_point_dist2(g, b, pi->x), H + b->dx_max)) return;
+  if (b->split) {
+    for (int q = 0; q < b->nprogeny; q++) runner_density_wide_rec(r, b->progeny[q], pi_index, acc);
+    return;
+  }
+  const double H2 = H * H, Hinv = 1.0 / H;
+  for (int j = 0; j < b->count; j++) {
+    const int jj = (int)b->offset + j;
+    if (jj == pi_index) continue;
+    const struct part *pj = &e->s.parts[jj];
+    const double dx[3] = {cell_wrap(pi->x[0] - pj->x[0], g->box[0], g->half[0]),
+                          cell_wrap(pi->x[1] - pj->x[1], g->box[1], g->half[1]),
+                          cell_wrap(pi->x[2] - pj->x[2], g->box[2], g->half[2])};
+    const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+    if (r2 >= H2) continue;
+    const double dv[3] = {pi->v_pred[0] - pj->v_pred[0], pi->v_pred[1] - pj->v_pred[1],
+                          pi->v_pred[2] - pj->v_pred[2]};
+    iact_nonsym_density(k, sqrt(r2), dx, dv, pj->m, Hinv, acc);
+  }
+}
+
+void runner_density_wide(struct runner *r, int pi_index) {
+  const struct refsph_engine *e = r->e;
+  const struct space *s = &e->s;
+  struct part *pi = &s->parts[pi_index];
+  const double reach = e->kernel.gamma * pi->h + s->dx_max;
+  hydro_init_part(pi);
+  struct part_density acc = pi->density;
+  iact_density_self(&e->kernel, pi->m, &acc);
+  /* The top cells within reach along each axis (all of them if the range wraps). */
+  int lo[3] = {0, 0, 0}, len[3] = {1, 1, 1};
+  for (int a = 0; a < s->geom.dim; a++) {
+    lo[a] = (int)floor((pi->x[a] - reach) / s->width[a]);
+    const int hi = (int)floor((pi->x[a] + reach) / s->width[a]);
+    len[a] = hi - lo[a] + 1;
+    if (len[a] >= s->cdim[a]) {
+      lo[a] = 0;
+      len[a] = s->cdim[a];
+    }
+  }
+  for (int i = 0; i < len[0]; i++)
+    for (int j = 0; j < len[1]; j++)
+      for (int l = 0; l < len[2]; l++) {
+        const int ijk[3] = {i + lo[0], j + lo[1], l + lo[2]};
+        int w[3];
+        for (int a = 0; a < 3; a++) w[a] = ((ijk[a] % s->cdim[a]) + s->cdim[a]) % s->cdim[a];
+        runner_density_wide_rec(r, (w[0] * s->cdim[1] + w[1]) * s->cdim[2] + w[2], pi_index,
+                                &acc);
+      }
+  pi->density = acc;
+}

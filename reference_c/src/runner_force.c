@@ -1,0 +1,178 @@
+/**
+ * @file runner_force.c
+ * @brief Force loop (loop 2, equations.md §4): symmetric self/pair tasks with
+ * recursion into sub-cells, and the deterministic gather over a cell's neighbours.
+ * Pairs interact when 0 < r < max(H_i, H_j).
+ */
+#include <math.h>
+#include <string.h>
+
+#include "engine.h"
+#include "runner.h"
+
+/** @brief Add accumulator @p a to particle @p p's force sums. */
+static void runner_force_add(struct part *p, const struct force_acc *a) {
+  struct part_force *f = &p->force;
+  for (int k = 0; k < 3; k++) f->a_hydro[k] += a->a[k];
+  f->u_dt += a->u_dt;
+  f->h_dt += a->h_dt;
+  f->v_sig = fmax(f->v_sig, a->v_sig);
+}
+
+/**
+ * @brief Copy the particles of @p cell that may interact with box @p other (within
+ * max(own H, @p reach) + @p grow of it; all if other is NULL) into @p c.
+ */
+static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
+                               const struct cell *cell, const struct cell *other, double reach,
+                               double grow) {
+  const struct part *parts = e->s.parts + cell->offset;
+  const struct kernel *k = &e->kernel;
+  int n = 0;
+  for (int i = 0; i < cell->count; i++) {
+    const struct part *p = &parts[i];
+    const double H = k->gamma * p->h;
+    if (other != NULL &&
+        !cell_within(cell_point_dist2(&e->s.geom, other, p->x), fmax(H, reach) + grow))
+      continue;
+    c->idx[n] = (int)cell->offset + i;
+    c->x[n] = p->x[0];
+    c->y[n] = p->x[1];
+    c->z[n] = p->x[2];
+    c->vx[n] = p->v_pred[0];
+    c->vy[n] = p->v_pred[1];
+    c->vz[n] = p->v_pred[2];
+    c->H2[n] = H * H;
+    iact_force_in(k, p, &c->fin[n]);
+    memset(&c->facc[n], 0, sizeof c->facc[n]);
+    n++;
+  }
+  c->n = n;
+}
+
+/** @brief One cached pair of particles: the symmetric force if they interact. */
+static inline void runner_force_pair(const struct kernel *k, const struct cell_geom *g,
+                                     struct cache *a, int i, struct cache *b, int j,
+                                     struct force_acc *ai) {
+  const double dx[3] = {cell_wrap(a->x[i] - b->x[j], g->box[0], g->half[0]),
+                        cell_wrap(a->y[i] - b->y[j], g->box[1], g->half[1]),
+                        cell_wrap(a->z[i] - b->z[j], g->box[2], g->half[2])};
+  const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+  if (r2 == 0.0 || (r2 >= a->H2[i] && r2 >= b->H2[j])) return;
+  const double dv[3] = {a->vx[i] - b->vx[j], a->vy[i] - b->vy[j], a->vz[i] - b->vz[j]};
+  iact_force(k, r2, dx, dv, &a->fin[i], &b->fin[j], ai, &b->facc[j]);
+}
+
+/** @brief Symmetric force sums of a leaf with itself. */
+static void runner_doself_force_leaf(struct runner *r, const struct cell *cell) {
+  const struct refsph_engine *e = r->e;
+  struct cache *c = &r->ci;
+  runner_cache_force(e, c, cell, NULL, 0.0, 0.0);
+  for (int i = 0; i < c->n; i++) {
+    struct force_acc acc = c->facc[i];
+    for (int j = i + 1; j < c->n; j++) runner_force_pair(&e->kernel, &e->s.geom, c, i, c, j, &acc);
+    c->facc[i] = acc;
+  }
+  for (int i = 0; i < c->n; i++) runner_force_add(&e->s.parts[c->idx[i]], &c->facc[i]);
+}
+
+/** @brief Symmetric force sums between two leaves. */
+static void runner_dopair_force_leaf(struct runner *r, const struct cell *ci,
+                                     const struct cell *cj) {
+  const struct refsph_engine *e = r->e;
+  const double gamma = e->kernel.gamma;
+  struct cache *a = &r->ci, *b = &r->cj;
+  runner_cache_force(e, a, ci, cj, gamma * cj->h_max, cj->dx_max);
+  if (a->n == 0) return;
+  runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max);
+  if (b->n == 0) return;
+  for (int i = 0; i < a->n; i++) {
+    struct force_acc acc = a->facc[i];
+    for (int j = 0; j < b->n; j++) runner_force_pair(&e->kernel, &e->s.geom, a, i, b, j, &acc);
+    a->facc[i] = acc;
+  }
+  for (int i = 0; i < a->n; i++) runner_force_add(&e->s.parts[a->idx[i]], &a->facc[i]);
+  for (int j = 0; j < b->n; j++) runner_force_add(&e->s.parts[b->idx[j]], &b->facc[j]);
+}
+
+void runner_dopair_force(struct runner *r, int ci, int cj) {
+  const struct refsph_engine *e = r->e;
+  const struct cell *a = &e->s.cells[ci], *b = &e->s.cells[cj];
+  if (a->count == 0 || b->count == 0) return;
+  const double reach = e->kernel.gamma * fmax(a->h_max, b->h_max) + a->dx_max + b->dx_max;
+  if (!cell_within(cell_box_dist2(&e->s.geom, a, b), reach)) return;
+  if (a->split && (!b->split || a->count >= b->count)) {
+    for (int k = 0; k < a->nprogeny; k++) runner_dopair_force(r, a->progeny[k], cj);
+  } else if (b->split) {
+    for (int k = 0; k < b->nprogeny; k++) runner_dopair_force(r, ci, b->progeny[k]);
+  } else {
+    runner_dopair_force_leaf(r, a, b);
+  }
+}
+
+void runner_doself_force(struct runner *r, int c) {
+  const struct cell *cell = &r->e->s.cells[c];
+  if (cell->count == 0) return;
+  if (!cell->split) {
+    runner_doself_force_leaf(r, cell);
+    return;
+  }
+  for (int k = 0; k < cell->nprogeny; k++) {
+    runner_doself_force(r, cell->progeny[k]);
+    for (int l = k + 1; l < cell->nprogeny; l++)
+      runner_dopair_force(r, cell->progeny[k], cell->progeny[l]);
+  }
+}
+
+/** @brief Gather the force on every particle of @p tc from one leaf (or recurse). */
+static void runner_gather_force_rec(struct runner *r, const struct cell *tc, int cb) {
+  const struct refsph_engine *e = r->e;
+  const struct cell *b = &e->s.cells[cb];
+  const struct kernel *k = &e->kernel;
+  const struct cell_geom *g = &e->s.geom;
+  if (b->count == 0) return;
+  const double reach = k->gamma * fmax(tc->h_max, b->h_max) + tc->dx_max + b->dx_max;
+  if (!cell_within(cell_box_dist2(g, tc, b), reach)) return;
+  if (b->split) {
+    for (int q = 0; q < b->nprogeny; q++) runner_gather_force_rec(r, tc, b->progeny[q]);
+    return;
+  }
+  struct cache *c = &r->cj;
+  runner_cache_force(e, c, b, tc, k->gamma * tc->h_max, tc->dx_max);
+  if (c->n == 0) return;
+  const double H_b = k->gamma * b->h_max;
+  for (int l = 0; l < tc->count; l++) {
+    const int pi_index = (int)tc->offset + l;
+    const struct part *pi = &e->s.parts[pi_index];
+    const struct force_in *fi = &r->fin[l];
+    if (!cell_within(cell_point_dist2(g, b, pi->x), fmax(fi->H, H_b) + b->dx_max)) continue;
+    const double H2i = fi->H * fi->H;
+    struct force_acc acc = r->facc[l];
+    for (int j = 0; j < c->n; j++) {
+      if (c->idx[j] == pi_index) continue;
+      const double dx[3] = {cell_wrap(pi->x[0] - c->x[j], g->box[0], g->half[0]),
+                            cell_wrap(pi->x[1] - c->y[j], g->box[1], g->half[1]),
+                            cell_wrap(pi->x[2] - c->z[j], g->box[2], g->half[2])};
+      const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+      if (r2 == 0.0 || (r2 >= H2i && r2 >= c->H2[j])) continue;
+      const double dv[3] = {pi->v_pred[0] - c->vx[j], pi->v_pred[1] - c->vy[j],
+                            pi->v_pred[2] - c->vz[j]};
+      iact_nonsym_force(k, r2, dx, dv, fi, &c->fin[j], &acc);
+    }
+    r->facc[l] = acc;
+  }
+}
+
+void runner_gather_force(struct runner *r, int tc) {
+  const struct refsph_engine *e = r->e;
+  const struct cell *tcell = &e->s.cells[tc];
+  for (int l = 0; l < tcell->count; l++) {
+    iact_force_in(&e->kernel, &e->s.parts[tcell->offset + (size_t)l], &r->fin[l]);
+    memset(&r->facc[l], 0, sizeof r->facc[l]);
+  }
+  const int slot = e->tcell_slot[tc];
+  for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
+    runner_gather_force_rec(r, tcell, e->ngb[q]);
+  for (int l = 0; l < tcell->count; l++)
+    runner_force_add(&e->s.parts[tcell->offset + (size_t)l], &r->facc[l]);
+}

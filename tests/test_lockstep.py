@@ -1,0 +1,56 @@
+"""Lockstep: the C engine and the JAX oracle, started from the same state, agree.
+
+`initialise` from the same initial conditions, then one KDK step from the same
+initialised state, in 1D/2D/3D on random non-uniform particles (h spread 2×) with
+both kernels and both C interaction modes: every field (and dt) agrees to 1e-10
+relative with the rule of equations.md §6, ``|a − b| <= rtol · max(|a|, |b|, rms)``.
+"""
+
+import numpy as np
+import pytest
+from conftest import random_state
+
+from jaxsph import engine_c, integrate
+from jaxsph.state import PARTICLE_FIELDS
+
+RTOL_LOCKSTEP = 1e-10  # equations.md §6
+SIZES = {1: 64, 2: 200, 3: 400}
+
+pytestmark = pytest.mark.skipif(not engine_c.available(),
+                                reason="librefsph.so not built (see tests/test_engine_c.py)")
+
+
+def worst_difference(a, b):
+    """Largest relative difference of two arrays under the §6 rule, and where."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    rms = float(np.sqrt(np.mean(a * a))) if a.size else 0.0
+    scale = np.maximum(np.maximum(np.abs(a), np.abs(b)), rms)
+    d = np.where(scale > 0, np.abs(a - b) / np.where(scale > 0, scale, 1.0), 0.0)
+    k = int(np.argmax(d))
+    return float(d.max()), (k // (d.size // d.shape[0]) if d.ndim else 0)
+
+
+def assert_agree(c_fields, oracle, what):
+    ids = np.asarray(oracle.id)
+    for name in PARTICLE_FIELDS:
+        worst, i = worst_difference(c_fields[name], getattr(oracle, name))
+        assert worst <= RTOL_LOCKSTEP, f"{what}: {name} differs by {worst:.3g} at particle {ids[i]}"
+    worst, _ = worst_difference(c_fields["dt"], oracle.dt)
+    assert worst <= RTOL_LOCKSTEP, f"{what}: dt differs by {worst:.3g}"
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3], ids=lambda d: f"dim={d}")
+@pytest.mark.parametrize("kernel", ["cubic_spline", "wendland_c2"], ids=lambda k: f"kernel={k}")
+def test_lockstep_one_step(dim, kernel):
+    state, params = random_state(dim, SIZES[dim], kernel=kernel, seed=dim, h_spread=2.0)
+    s0 = integrate.initialise(state, params)
+    dt = 0.5 * float(s0.dt)
+    s1 = integrate.step(s0, params, dt)
+    for mode in ("symmetric", "deterministic"):
+        with engine_c.Engine(state, params, threads=2, mode=mode) as eng:
+            eng.initialise()
+            assert_agree(eng.fields(), s0, f"initialise, {mode}")
+        with engine_c.Engine.from_state(s0, params, threads=2, mode=mode) as eng:
+            eng.step(dt)
+            assert_agree(eng.fields(), s1, f"one step, {mode}")
