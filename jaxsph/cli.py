@@ -131,9 +131,10 @@ def cmd_crosscheck(args) -> int:
     from jaxsph import crosscheck
 
     state, params, info, _ = _load_input(args)
-    report = crosscheck.run(state, params, steps=args.steps, threads=args.threads,
+    steps = args.steps if args.steps is not None or args.t_end is not None else 5
+    report = crosscheck.run(state, params, steps=steps, threads=args.threads,
                             mode=args.mode, lockstep=not args.free, rtol=args.rtol,
-                            dt=args.dt, progress=not args.quiet)
+                            dt=args.dt, t_end=args.t_end, progress=not args.quiet)
     if args.report:
         report.write_json(args.report)
     print(report.summary())
@@ -153,7 +154,7 @@ def cmd_tasks(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every sub-command."""
+    """Build the argument parser of every sub-command."""
     p = _Parser(prog="jaxsph", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
@@ -198,12 +199,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("crosscheck", help="C engine against the oracle, step by step")
     add_input(sp)
     add_engine_opts(sp)
-    sp.add_argument("--steps", type=int, default=5)
+    sp.add_argument("--steps", type=int, default=None,
+                    help="steps to compare (default 5, or all steps to --t-end)")
+    sp.add_argument("--t-end", type=float, default=None, help="run to this time")
     g = sp.add_mutually_exclusive_group()
     g.add_argument("--lockstep", action="store_true", default=True,
                    help="give the C engine the oracle's state before every step (default)")
     g.add_argument("--free", action="store_true", help="independent trajectories")
-    sp.add_argument("--rtol", type=float, default=1e-10)
+    sp.add_argument("--rtol", type=float, default=None,
+                    help="tolerance (default 1e-10 lockstep, 1e-8 divergence report free)")
     sp.add_argument("--dt", type=float, default=None, help="fixed time step")
     sp.add_argument("--report", metavar="FILE.json")
     sp.set_defaults(func=cmd_crosscheck)

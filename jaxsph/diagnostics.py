@@ -40,7 +40,7 @@ def totals(fields: dict) -> dict:
 
 
 def drift(start: dict, end: dict) -> dict:
-    """Changes of the conserved totals between two `totals` results.
+    """Return the changes of the conserved totals between two `totals` results.
 
     Parameters
     ----------

@@ -33,7 +33,7 @@ class RunResult:
 
 
 def _output_marks(t0, t_end, steps, snapshots):
-    """Times (or step numbers) of the snapshots: evenly spaced, first and last included."""
+    """Return the snapshot times (or step numbers): evenly spaced, first and last included."""
     if snapshots <= 0:
         return []
     if snapshots == 1:
@@ -112,9 +112,9 @@ class _CStepper:
 
     def advance(self, t_stop, max_steps, dt):
         n = 0
-        while n < max_steps and (t_stop is None or self.t < t_stop):
+        while n < max_steps and self.t < t_stop:
             step = dt if dt is not None else self.engine.dt
-            landing = t_stop is not None and step >= t_stop - self.t
+            landing = step >= t_stop - self.t
             if landing:
                 step = t_stop - self.t
             self.engine.step(step)
@@ -223,7 +223,7 @@ def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads
                 else:
                     if n_steps >= mark:
                         break
-                    n_steps += stepper.advance(None, min(64, mark - n_steps), dt)
+                    n_steps += stepper.advance(float("inf"), min(64, mark - n_steps), dt)
                     bar.update(n_steps, n_steps)
             if mark in marks:
                 write(len(written))

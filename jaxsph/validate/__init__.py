@@ -47,7 +47,7 @@ class CaseReport:
         return all(g.passed for g in self.gates)
 
     def summary(self) -> str:
-        """A human-readable table of the gates."""
+        """Return a human-readable table of the gates."""
         lines = [f"{self.case} ({self.engine} engine, {self.size}, N = {self.n_particles}, "
                  f"{self.n_steps} steps, {self.wall:.1f} s)"]
         for g in self.gates:

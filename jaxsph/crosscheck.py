@@ -1,0 +1,342 @@
+"""Step-by-step cross-check of the C engine against the JAX oracle (``jaxsph crosscheck``).
+
+Lockstep (default): before every step the C engine is given the oracle's state;
+both take one step of the same size; every field of ``equations.md`` §6 is
+compared with ``|a - b| <= rtol * max(|a|, |b|, RMS)``. On the first failing
+step the disagreement is localised: the step is re-run phase by phase (drift,
+density + h solve, force, kick, time step), each C phase starting from the
+oracle's input to that phase, and the first phase whose output differs is named
+with the particle, its neighbours and the two values.
+
+Free run (``--free``): two independent trajectories from the same start, each
+engine with its own time step; per step the divergence of every field, and the
+first step, particle and field beyond ``RTOL_FREE``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsph.compare import COMPARED_FIELDS, RTOL_FREE, RTOL_LOCKSTEP, compare_states
+
+#: What each phase produces, for the phase-by-phase localisation.
+PHASE_FIELDS = {
+    "drift": ("x", "v", "u", "h", "rho"),
+    "density": ("h", "rho", "rho_dh", "wcount", "wcount_dh", "div_v", "rot_v", "pressure",
+                "soundspeed", "f_gradh", "balsara"),
+    "force": ("a_hydro", "u_dt", "h_dt", "v_sig"),
+    "kick2": ("v", "u", "pressure", "soundspeed", "v_sig"),
+    "timestep": ("dt",),
+}
+
+
+@dataclasses.dataclass
+class StepRecord:
+    """Comparison of one step: field -> FieldDiff, and whether it passed."""
+
+    step: int
+    t: float
+    dt: float
+    diffs: dict
+    passed: bool
+
+    def as_dict(self) -> dict:
+        """JSON-ready dict."""
+        return {"step": self.step, "t": self.t, "dt": self.dt, "passed": self.passed,
+                "fields": {k: d.as_dict() for k, d in self.diffs.items()}}
+
+
+@dataclasses.dataclass
+class CrosscheckReport:
+    """The whole cross-check: per-step records and, on failure, the localisation."""
+
+    mode: str
+    rtol: float
+    n_particles: int
+    steps: list
+    failure: dict | None = None
+    first_divergence: dict | None = None
+    final_l1_rho: float | None = None
+
+    @property
+    def passed(self) -> bool:
+        """True when every compared step is within tolerance (lockstep) / ran (free)."""
+        return self.failure is None
+
+    def summary(self) -> str:
+        """Per-step table of the worst relative difference per field, then the verdict."""
+        short = ("x", "v", "u", "h", "rho", "pressure", "a_hydro", "u_dt", "h_dt", "v_sig", "dt")
+        head = f"{'step':>4s} {'t':>10s} " + " ".join(f"{f:>8s}" for f in short)
+        lines = [f"crosscheck ({self.mode}, N = {self.n_particles}, rtol {self.rtol:g}): "
+                 "largest relative difference per field", head]
+        for r in self.steps:
+            lines.append(f"{r.step:4d} {r.t:10.4g} " +
+                         " ".join(f"{r.diffs[f].max_rel:8.1e}" for f in short))
+        if self.first_divergence:
+            d = self.first_divergence
+            lines.append(f"first divergence beyond {RTOL_FREE:g}: step {d['step']}, field "
+                         f"{d['field']}, particle {d['id']} ({d['a']:.17g} vs {d['b']:.17g})")
+        if self.final_l1_rho is not None:
+            lines.append(f"free run: final relative L1 distance of rho between the engines "
+                         f"{self.final_l1_rho:.3e} (limit {FREE_RUN_L1:g})")
+        if self.failure is None:
+            what = ("agree to " + f"{self.rtol:g}") if self.mode == "lockstep" else "ran"
+            lines.append(f"PASSED: {len(self.steps)} steps {what}")
+        elif "reason" in self.failure:
+            lines.append(f"FAILED at step {self.failure['step']}: {self.failure['reason']}")
+        else:
+            f = self.failure
+            lines.append(f"FAILED at step {f['step']}: field {f['field']} of particle "
+                         f"{f['id']} differs by {f['max_rel']:.3e} (oracle {f['a']:.17g}, "
+                         f"C {f['b']:.17g})")
+            if f.get("phase"):
+                lines.append(f"  first differing phase: {f['phase']} (field {f['phase_field']},"
+                             f" particle {f['phase_id']}: oracle {f['phase_a']:.17g}, C "
+                             f"{f['phase_b']:.17g}, rel {f['phase_rel']:.3e})")
+                lines.append(f"  neighbours of particle {f['phase_id']}: "
+                             f"{f.get('neighbours', [])}")
+        return "\n".join(lines)
+
+    def as_dict(self) -> dict:
+        """JSON-ready dict."""
+        return {"mode": self.mode, "rtol": self.rtol, "n_particles": self.n_particles,
+                "passed": self.passed, "failure": self.failure,
+                "final_l1_rho": self.final_l1_rho,
+                "first_divergence": self.first_divergence,
+                "steps": [r.as_dict() for r in self.steps]}
+
+    def write_json(self, path) -> Path:
+        """Write the report as JSON, atomically."""
+        path = Path(path)
+        fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=path.name, suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            json.dump(self.as_dict(), f, indent=1, default=float)
+        os.replace(tmp, path)
+        return path
+
+
+def _worst(diffs: dict, rtol: float):
+    bad = [d for d in diffs.values() if not d.max_rel <= rtol]
+    return max(bad, key=lambda d: d.max_rel) if bad else None
+
+
+def neighbours_of(fields: dict, params, index: int, limit: int = 64) -> list[int]:
+    """Ids of the particles within max(H_i, H_j) of particle ``index`` (brute force)."""
+    from jaxsph import kernels
+
+    x = np.asarray(fields["x"])
+    h = np.asarray(fields["h"])
+    box = np.asarray(params.box, dtype=float)
+    dx = x - x[index]
+    dx[:, : params.dim] -= box[: params.dim] * np.round(dx[:, : params.dim] / box[: params.dim])
+    r = np.sqrt(np.sum(dx * dx, axis=1))
+    gk = float(kernels.kernel_gamma(params.dim, params.kernel))
+    near = np.nonzero((r < gk * np.maximum(h, h[index])) & (np.arange(r.size) != index))[0]
+    near = near[np.argsort(r[near])][:limit]
+    return [int(i) for i in np.asarray(fields["id"])[near]]
+
+
+def _oracle_phases(state, params, dt):
+    """Return the oracle's state after each phase of one step."""
+    from jaxsph import integrate
+
+    grid = integrate.allocate(state, params)
+    half = integrate.kick1(state, dt)
+    pred = integrate.drift(state, half, params, dt)
+    full, _ = integrate.derivatives(pred, params, grid)
+    new = integrate.kick2(full, half, params, dt)
+    new = new.replace(dt=integrate.timestep(new, params))
+    return {"start": state, "drift": pred, "density": full, "force": full, "kick2": new,
+            "timestep": new}
+
+
+def localise(state, params, dt, engine, rtol: float) -> dict | None:
+    """Re-run one step phase by phase and name the first phase whose output differs.
+
+    Each C phase starts from the oracle's input to that phase (set through
+    ``Engine.set_state``), so a phase is judged on its own work only.
+
+    Parameters
+    ----------
+    state : State
+        The oracle's state at the start of the failing step.
+    params : Params
+        Run parameters.
+    dt : float
+        The step size.
+    engine : jaxsph.engine_c.Engine
+        The C engine (its state is overwritten).
+    rtol : float
+        Tolerance.
+
+    Returns
+    -------
+    dict or None
+        ``phase``, ``phase_field``, ``phase_id``, ``phase_a``, ``phase_b``,
+        ``phase_rel``, ``neighbours``; None when every phase agrees.
+    """
+    ref = _oracle_phases(state, params, dt)
+    box = np.asarray(params.box, dtype=float)
+    order = [("drift", "start"), ("density", "drift"), ("force", "density"),
+             ("kick2", None), ("timestep", "kick2")]
+    for phase, start in order:
+        if phase == "kick2":
+            # kick2 needs this step's half-kicked values: replay kick1 + drift from the start
+            # state, then hand the C engine the oracle's force output before kicking.
+            engine.set_state(ref["start"])
+            engine.kick1(dt)
+            engine.drift(dt)
+            engine.set_state(_without(ref["force"], ("v", "u", "t", "dt")))
+            engine.kick2(dt)
+        else:
+            engine.set_state(ref[start])
+            if phase == "drift":
+                engine.kick1(dt)
+                engine.drift(dt)
+            else:
+                getattr(engine, phase)()
+        got = engine.fields()
+        want = ref[phase].to_numpy()
+        diffs = compare_states(want, got, fields=PHASE_FIELDS[phase], box=box, dim=params.dim)
+        bad = _worst(diffs, rtol)
+        if bad is not None:
+            return {"phase": phase, "phase_field": bad.field, "phase_id": bad.id,
+                    "phase_a": bad.a, "phase_b": bad.b, "phase_rel": bad.max_rel,
+                    "neighbours": neighbours_of(want, params, bad.index)
+                    if bad.index >= 0 else []}
+    return None
+
+
+def _without(state, names):
+    """Return the state's fields minus ``names`` (for a partial set_state)."""
+    from jaxsph.state import PARTICLE_FIELDS
+
+    out = {k: np.asarray(getattr(state, k)) for k in PARTICLE_FIELDS if k not in names}
+    if "t" not in names:
+        out["t"] = np.asarray(state.t)
+    return out
+
+
+#: Free runs pass when the two final density fields differ by at most this in relative L1
+#: (cases.md: "free-run L1 norms within 1 % of each other"; this is the stricter form:
+#: the two fields' distance, not the difference of their distances to the exact solution).
+FREE_RUN_L1 = 1e-2
+
+
+def _clamped(dt, t, t_end):
+    if t_end is None or dt < t_end - t:
+        return dt, False
+    return t_end - t, True
+
+
+def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "symmetric",
+        lockstep: bool = True, rtol: float | None = None, dt: float | None = None,
+        t_end: float | None = None, progress: bool = True) -> CrosscheckReport:
+    """Cross-check the C engine against the oracle.
+
+    Parameters
+    ----------
+    state : State
+        Initial conditions (initialised by each engine first).
+    params : Params
+        Run parameters.
+    steps : int, optional
+        Steps to compare (None with ``t_end``: run to the end time).
+    threads : int
+        C engine threads.
+    mode : {"symmetric", "deterministic"}
+        C engine interaction mode.
+    lockstep : bool
+        Lockstep (True) or free run (False).
+    rtol : float, optional
+        Tolerance; default `RTOL_LOCKSTEP` (lockstep) or `RTOL_FREE` (the divergence
+        a free run reports).
+    dt : float, optional
+        Fixed step size; default each engine's CFL step (lockstep: the oracle's).
+    t_end : float, optional
+        Stop at this time (the last step lands on it).
+    progress : bool
+        Progress bar.
+
+    Returns
+    -------
+    CrosscheckReport
+    """
+    from jaxsph import engine_c, integrate
+
+    if steps is None and t_end is None:
+        raise ValueError("give steps or t_end")
+    if steps is not None and steps < 1:
+        raise ValueError(f"steps is {steps}, must be >= 1")
+    if rtol is None:
+        rtol = RTOL_LOCKSTEP if lockstep else RTOL_FREE
+    params = params.check()
+    box = np.asarray(params.box, dtype=float)
+    oracle = integrate.initialise(state, params)
+    report = CrosscheckReport("lockstep" if lockstep else "free", rtol, oracle.n, [])
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=steps, unit="step", desc="crosscheck", leave=False)
+    max_steps = steps if steps is not None else 10**9
+    with engine_c.Engine.from_state(state, params, threads=threads, mode=mode) as eng:
+        eng.initialise()
+        k = 0
+        while k < max_steps and (t_end is None or float(oracle.t) < t_end):
+            k += 1
+            o_dt, o_land = _clamped(float(dt) if dt is not None else float(oracle.dt),
+                                    float(oracle.t), t_end)
+            if lockstep:
+                eng.set_state(oracle)
+                c_dt, c_land = o_dt, o_land
+            else:
+                c_dt, c_land = _clamped(float(dt) if dt is not None else eng.dt, eng.time,
+                                        t_end)
+            start = oracle
+            oracle = integrate.step(oracle, params, o_dt)
+            if o_land:
+                oracle = oracle.replace(t=jnp.asarray(t_end, jnp.float64))
+            if eng.time < (t_end if t_end is not None else np.inf):
+                eng.step(c_dt)
+                if c_land:
+                    eng.set_time(t_end)
+            ref, got = oracle.to_numpy(), eng.fields()
+            diffs = compare_states(ref, got, fields=COMPARED_FIELDS, box=box, dim=params.dim)
+            bad = _worst(diffs, rtol)
+            report.steps.append(StepRecord(k, float(oracle.t), o_dt, diffs, bad is None))
+            if bar is not None:
+                bar.update(1)
+            if lockstep and bad is not None:
+                report.failure = {"step": k, **bad.as_dict()}
+                loc = localise(start, params, o_dt, eng, rtol)
+                if loc:
+                    report.failure.update(loc)
+                break
+            if not lockstep and bad is not None and report.first_divergence is None:
+                report.first_divergence = {"step": k, **bad.as_dict()}
+        if not lockstep:
+            report.final_l1_rho = _relative_l1(oracle.to_numpy()["rho"], eng.get("rho"))
+            finite = all(np.all(np.isfinite(eng.get(f))) for f in ("x", "v", "u", "rho"))
+            if not finite or not report.final_l1_rho <= FREE_RUN_L1:
+                report.failure = {"step": k, "field": "rho", "id": -1, "max_rel":
+                                  report.final_l1_rho, "a": np.nan, "b": np.nan,
+                                  "reason": f"final relative L1 distance of rho "
+                                            f"{report.final_l1_rho:.3e} > {FREE_RUN_L1:g}"
+                                  if finite else "non-finite fields in the C engine"}
+    if bar is not None:
+        bar.close()
+    return report
+
+
+def _relative_l1(a, b) -> float:
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    return float(np.sum(np.abs(a - b)) / np.sum(np.abs(a)))

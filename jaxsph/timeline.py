@@ -1,0 +1,113 @@
+"""Per-thread task timeline of one C-engine step (``jaxsph tasks``).
+
+Like SWIFT's task plots: one row per thread, one bar per task from its start to
+its end, coloured by task type, with the step's efficiency in the title.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _records(engine) -> list[dict]:
+    """Return the task dump as dicts with ``label``, ``thread``, ``tic``, ``toc``."""
+    dump = engine.task_dump()
+    out = []
+    for r in dump:
+        get = r.get if isinstance(r, dict) else (lambda k, r=r: r[k])
+        name = get("type_name") if isinstance(r, dict) and "type_name" in r else get("type")
+        sub = get("subtype_name") if isinstance(r, dict) and "subtype_name" in r else ""
+        if isinstance(name, bytes):
+            name = name.decode()
+        label = f"{name} {sub}".strip() if sub and sub != "none" else str(name)
+        out.append({"label": label, "thread": int(get("thread")), "tic": float(get("tic")),
+                    "toc": float(get("toc"))})
+    return out
+
+
+def record_step(state, params, threads=2, mode="symmetric"):
+    """Run one C-engine step with the task dump on.
+
+    Parameters
+    ----------
+    state : State
+        Initial conditions.
+    params : Params
+        Run parameters.
+    threads : int
+        Worker threads.
+    mode : {"symmetric", "deterministic"}
+        Interaction mode.
+
+    Returns
+    -------
+    records : list of dict
+        One per task: ``label``, ``thread``, ``tic``, ``toc`` (s since the step began).
+    stats : dict
+        The engine's step statistics (wall, busy per thread, tasks, ...).
+    """
+    from jaxsph import engine_c
+
+    with engine_c.Engine.from_state(state, params, threads=threads, mode=mode,
+                                    task_dump=True) as eng:
+        eng.initialise()
+        eng.step()
+        return _records(eng), eng.stats()
+
+
+def draw(state, params, path, threads=2, mode="symmetric") -> dict:
+    """Record one step and draw its timeline as a PNG.
+
+    Parameters
+    ----------
+    state : State
+        Initial conditions.
+    params : Params
+        Run parameters.
+    path : str or Path
+        Output PNG.
+    threads : int
+        Worker threads.
+    mode : {"symmetric", "deterministic"}
+        Interaction mode.
+
+    Returns
+    -------
+    dict
+        ``ntasks``, ``threads``, ``wall`` (s), ``efficiency`` (busy / (threads × tasked wall)).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    records, stats = record_step(state, params, threads=threads, mode=mode)
+    if not records:
+        raise RuntimeError("the C engine recorded no tasks")
+    labels = sorted({r["label"] for r in records})
+    cmap = plt.get_cmap("tab20")
+    colour = {lab: cmap(i % 20) for i, lab in enumerate(labels)}
+    busy = np.asarray(stats.get("busy", []), dtype=float)[:threads]
+    tasked = float(stats.get("tasked", 0.0)) or max(r["toc"] for r in records)
+    efficiency = float(busy.sum() / (threads * tasked)) if tasked > 0 and busy.size else 0.0
+    fig, ax = plt.subplots(figsize=(12, 1.2 + 0.7 * threads), constrained_layout=True)
+    for lab in labels:
+        rs = [r for r in records if r["label"] == lab]
+        for th in range(threads):
+            spans = [(r["tic"] * 1e3, (r["toc"] - r["tic"]) * 1e3) for r in rs
+                     if r["thread"] == th]
+            if spans:
+                ax.broken_barh(spans, (th - 0.4, 0.8), facecolors=colour[lab], lw=0)
+        ax.plot([], [], "s", color=colour[lab], label=lab)
+    ax.set_yticks(range(threads), [f"thread {t}" for t in range(threads)])
+    ax.set_xlabel("time since the step began (ms)")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8, frameon=False)
+    wall = float(stats.get("wall", tasked))
+    ax.set_title(f"one step, N = {state.n}, {threads} threads, {mode}: {len(records)} tasks, "
+                 f"step {wall * 1e3:.1f} ms, task phases {tasked * 1e3:.1f} ms, "
+                 f"efficiency {efficiency:.0%}")
+    fig.savefig(Path(path), dpi=110)
+    plt.close(fig)
+    return {"ntasks": len(records), "threads": threads, "wall": wall, "efficiency": efficiency}

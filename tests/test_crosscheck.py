@@ -1,0 +1,149 @@
+"""`jaxsph crosscheck`: the C engine against the oracle, and that it catches real bugs.
+
+The deliberate-bug tests copy `reference_c/`, change one term of the physics,
+build that library, and assert that the cross-check fails and names the phase
+and field where the bug lives (issue 4).
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxsph import cases, crosscheck, engine_c, io
+from jaxsph.compare import RTOL_LOCKSTEP
+from jaxsph.state import Params, State
+
+REPO = Path(__file__).resolve().parent.parent
+LOCKSTEP_STEPS = 5  # issue 4: "lockstep cross-checks of >= 5 steps on all six cases"
+
+pytestmark = pytest.mark.skipif(not engine_c.available(), reason="C engine library not built")
+
+
+@pytest.mark.parametrize("case", ["sod_1d", "sod_2d", "sedov_1d", "sedov_2d",
+                                  pytest.param("sod_3d", marks=pytest.mark.slow),
+                                  pytest.param("sedov_3d", marks=pytest.mark.slow)])
+def test_lockstep_case(case):
+    state, params, _ = cases.build_ics(case)
+    rep = crosscheck.run(state, params, steps=LOCKSTEP_STEPS, progress=False)
+    assert rep.passed, rep.summary()
+    assert len(rep.steps) == LOCKSTEP_STEPS
+    worst = max(d.max_rel for r in rep.steps for d in r.diffs.values())
+    assert worst <= RTOL_LOCKSTEP
+
+
+def test_lockstep_3d_ci_cases_short():
+    """The 3D cases at CI size, lockstep; 5 steps of each (the heavy part of CI)."""
+    for case in ("sod_3d", "sedov_3d"):
+        state, params, _ = cases.build_ics(case)
+        rep = crosscheck.run(state, params, steps=LOCKSTEP_STEPS, threads=2, progress=False)
+        assert rep.passed, rep.summary()
+
+
+def _random_ics(tmp_path, n=8, seed=3):
+    """A perturbed 3D lattice with random velocities and energies: not a built-in case."""
+    rng = np.random.default_rng(seed)
+    g = (np.arange(n) + 0.5) / n
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    x = (x + rng.uniform(-0.2, 0.2, x.shape) / n) % 1.0
+    N = x.shape[0]
+    v = rng.normal(0.0, 0.3, (N, 3))
+    u = rng.uniform(0.5, 2.0, N)
+    m = np.full(N, 1.0 / N) * rng.uniform(0.8, 1.2, N)
+    h = np.full(N, 1.2348 / n)
+    st = State.from_arrays(x, v, m, h, u, id=rng.permutation(N) + 100)
+    path = tmp_path / "random_ics.hdf5"
+    io.write_ics(path, st, box=(1.0, 1.0, 1.0), dim=3)
+    return path
+
+
+def _cli(args, env=None, cwd=None):
+    return subprocess.run([sys.executable, "-m", "jaxsph.cli", *args], capture_output=True,
+                          text=True, env=env, cwd=cwd, timeout=900)
+
+
+def test_crosscheck_user_ics_file(tmp_path):
+    path = _random_ics(tmp_path)
+    report = tmp_path / "report.json"
+    r = _cli(["crosscheck", "--ics", str(path), "--steps", "5", "--quiet",
+              "--report", str(report)])
+    assert r.returncode == 0, r.stdout + r.stderr
+    data = json.loads(report.read_text())
+    assert data["passed"] and len(data["steps"]) == 5
+    assert set(data["steps"][0]["fields"]) >= {"x", "v", "u", "h", "rho", "pressure", "a_hydro",
+                                               "u_dt", "h_dt", "v_sig", "dt"}
+
+
+def test_free_run_to_end_sod_1d():
+    state, params, info = cases.build_ics("sod_1d")
+    rep = crosscheck.run(state, params, lockstep=False, t_end=info.t_end, progress=False)
+    assert rep.passed, rep.summary()
+    assert abs(rep.steps[-1].t - info.t_end) <= 1e-12
+
+
+def test_free_run_to_end_sedov_1d():
+    state, params, info = cases.build_ics("sedov_1d")
+    rep = crosscheck.run(state, params, lockstep=False, t_end=info.t_end, progress=False)
+    assert rep.passed, rep.summary()
+
+
+# --------------------------------------------------------------------------- deliberate bugs
+#: (name, file, original text, mutated text, expected phase, expected fields)
+MUTATIONS = [
+    ("viscosity_sign", "src/iact.h",
+     "const double visc = 0.5 * Pi * (fij * Wi + fji * Wj) / r;",
+     "const double visc = -0.5 * Pi * (fij * Wi + fji * Wj) / r;",
+     "force", {"a_hydro", "u_dt"}),
+    ("missing_self_contribution", "src/iact.h",
+     "  di->rho += mi * w0;\n",
+     "\n",
+     "density", {"rho", "h", "rho_dh", "wcount", "pressure", "soundspeed", "f_gradh"}),
+    ("wrong_kernel_constant", "src/kernel.h",
+     "norm_cubic[3] = {8.0 / 3.0,",
+     "norm_cubic[3] = {8.0 / 3.01,",
+     "density", {"rho", "h", "rho_dh", "wcount", "wcount_dh", "pressure", "soundspeed",
+                 "f_gradh"}),
+    ("periodic_pair_skipped", "src/cell.h",
+     "  if (d > half) return d - L;\n",
+     "  if (d > half) return d;\n",
+     "density", {"rho", "h", "rho_dh", "wcount", "wcount_dh", "div_v", "pressure",
+                 "soundspeed", "f_gradh", "balsara"}),
+]
+
+
+def _build_mutant(tmp_path, name, relpath, old, new):
+    src = tmp_path / "reference_c"
+    shutil.copytree(REPO / "reference_c", src, ignore=shutil.ignore_patterns("build*"))
+    target = src / relpath
+    text = target.read_text()
+    assert text.count(old) == 1, f"mutation {name}: the original text is not unique in {relpath}"
+    target.write_text(text.replace(old, new))
+    build = tmp_path / "build"
+    subprocess.run(["cmake", "-S", str(src), "-B", str(build), "-DREFSPH_BUILD_TESTS=OFF",
+                    "-DCMAKE_BUILD_TYPE=Release"], check=True, capture_output=True)
+    subprocess.run(["cmake", "--build", str(build), "-j2", "--target", "refsph_lib"],
+                   check=True, capture_output=True)
+    libs = list(build.rglob("librefsph.so"))
+    assert libs, "mutant library not built"
+    return libs[0]
+
+
+@pytest.mark.parametrize("name, relpath, old, new, phase, fields", MUTATIONS,
+                         ids=[m[0] for m in MUTATIONS])
+def test_deliberate_bug_is_caught(tmp_path, name, relpath, old, new, phase, fields):
+    lib = _build_mutant(tmp_path, name, relpath, old, new)
+    env = dict(os.environ, JAXSPH_REFSPH_LIB=str(lib))
+    report = tmp_path / "report.json"
+    r = _cli(["crosscheck", "sod_1d", "--steps", "3", "--quiet", "--report", str(report)],
+             env=env)
+    assert r.returncode == 1, f"{name} was not caught:\n{r.stdout}\n{r.stderr}"
+    fail = json.loads(report.read_text())["failure"]
+    assert fail["phase"] == phase, (name, fail)
+    assert fail["phase_field"] in fields, (name, fail)
+    assert "FAILED at step" in r.stdout and f"first differing phase: {phase}" in r.stdout
+    assert fail["neighbours"], "the report names the particle's neighbours"
