@@ -78,7 +78,7 @@ class Case:
         if d == 1:
             return n + n // 8
         if d == 2:
-            return n * (n // 2) + (3 * n // 8) * (3 * n // 16)
+            return 2 * (n * (n // 2) + (3 * n // 8) * (3 * n // 16))
         return 2 * (n // 2) ** 3 * 2 + 2 * (n // 4) ** 3 * 2
 
 
@@ -248,8 +248,15 @@ def _sod_side(dim: int, k: int, x_lo: float) -> tuple[np.ndarray, float]:
         pts = _grid((k,), (0.5,), 1.0 / k)
         vol = 1.0 / k
     elif dim == 2:
-        pts = _grid((k, k // 2), (0.5, 0.5), 1.0 / k)
-        vol = 1.0 / k**2
+        # Centred square lattice, the 2D analogue of the BCC blocks below: a square
+        # lattice at spacing 1/k plus the same lattice shifted by 1/(2k) along both
+        # axes. A plain square lattice aligned with the shock gives rho ~ 0.55 and P
+        # 7 % high on the plateau (measured, n = 64); this one is within 0.4 %
+        # (docs/cases.md, "Deviations from the shared spec").
+        pts = np.concatenate([_grid((k, k // 2), (0.25, 0.25), 1.0 / k),
+                              _grid((k, k // 2), (0.75, 0.75), 1.0 / k)])
+        pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+        vol = 1.0 / (2.0 * k**2)
     else:
         # SodShock_BCC_3D: a block of side 0.5 holding a simple cubic lattice of
         # (k/2)^3 points at spacing 1/k plus the same lattice shifted by 1/(2k) along
@@ -285,7 +292,7 @@ def _build_sod(case: Case, n: int, params: dict, over: dict):
     if dim == 1:
         m_l, m_r = rl / n, rr / k_right
     elif dim == 2:
-        m_l, m_r = rl / n**2, rr / k_right**2
+        m_l, m_r = rl / (2 * n**2), rr / (2 * k_right**2)
     else:
         m_l, m_r = rl / (2 * n**3), rr / (2 * k_right**3)
     m = xp.where(is_left, m_l, m_r)

@@ -19,8 +19,8 @@ RTOL_LATTICE = 1e-14  # densities and masses from lattice arithmetic, a few roun
 EXPECTED_N = {
     ("sod_1d", "ci"): 400 + 50,
     ("sod_1d", "full"): 800 + 100,
-    ("sod_2d", "ci"): 64 * 32 + 24 * 12,
-    ("sod_2d", "full"): 128 * 64 + 48 * 24,
+    ("sod_2d", "ci"): 2 * (64 * 32 + 24 * 12),  # centred square lattices
+    ("sod_2d", "full"): 2 * (128 * 64 + 48 * 24),
     ("sod_3d", "ci"): 18_432,
     ("sod_3d", "full"): 147_456,
     ("sedov_1d", "ci"): 1001,

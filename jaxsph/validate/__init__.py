@@ -75,8 +75,9 @@ def _problem(info, t):
     if info.kind == "sod":
         return sod_gates.SodProblem(tuple(ref["left"]), tuple(ref["right"]),
                                     float(ref["gamma"]), float(ref["x0"]), float(t))
+    spacing = float(info.box[0]) / info.n
     return sedov_gates.SedovProblem(float(ref["E0"]), float(ref["rho0"]), float(ref["gamma"]),
-                                    int(info.dim), tuple(ref["centre"]), float(t))
+                                    int(info.dim), tuple(ref["centre"]), float(t), spacing)
 
 
 def _run(case, engine, size, threads, mode, progress, **overrides):

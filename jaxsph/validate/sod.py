@@ -16,8 +16,9 @@ from jaxsph.validate.norms import crossing, l1_norm
 
 #: Half width of the comparison window about x0 (cases.md).
 WINDOW = 0.5
-#: Plateau samples stay this many smoothing lengths away from the waves' edges.
-PLATEAU_MARGIN_H = 3.0
+#: Plateau samples stay this many smoothing lengths (of the plateau's own particles)
+#: away from the waves' edges.
+PLATEAU_MARGIN_H = 2.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,9 +100,14 @@ def measure(final: dict, prob: SodProblem) -> dict:
     x_contact = star["v_star"] * t
     x_shock = star["shock_speed_right"] * t
     h_med = float(np.median(w["h"]))
-    margin = PLATEAU_MARGIN_H * h_med
-    left_plateau = (w["x"] > x_tail + margin) & (w["x"] < x_contact - margin)
-    right_plateau = (w["x"] > x_contact + margin) & (w["x"] < x_shock - margin)
+
+    def plateau_between(lo, hi):
+        raw = (w["x"] > lo) & (w["x"] < hi)
+        margin = PLATEAU_MARGIN_H * (float(np.median(w["h"][raw])) if raw.any() else h_med)
+        return (w["x"] > lo + margin) & (w["x"] < hi - margin)
+
+    left_plateau = plateau_between(x_tail, x_contact)
+    right_plateau = plateau_between(x_contact, x_shock)
     plateau = left_plateau | right_plateau
     p_plateau = float(np.median(w["pressure"][plateau])) if plateau.any() else np.nan
     v_plateau = float(np.median(w["v"][plateau])) if plateau.any() else np.nan
