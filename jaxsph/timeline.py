@@ -13,17 +13,12 @@ import numpy as np
 
 def _records(engine) -> list[dict]:
     """Return the task dump as dicts with ``label``, ``thread``, ``tic``, ``toc``."""
-    dump = engine.task_dump()
     out = []
-    for r in dump:
-        get = r.get if isinstance(r, dict) else (lambda k, r=r: r[k])
-        name = get("type_name") if isinstance(r, dict) and "type_name" in r else get("type")
-        sub = get("subtype_name") if isinstance(r, dict) and "subtype_name" in r else ""
-        if isinstance(name, bytes):
-            name = name.decode()
-        label = f"{name} {sub}".strip() if sub and sub != "none" else str(name)
-        out.append({"label": label, "thread": int(get("thread")), "tic": float(get("tic")),
-                    "toc": float(get("toc"))})
+    for r in engine.task_dump():
+        name, sub = str(r["type_name"]), str(r["subtype_name"])
+        label = f"{name} {sub}" if sub and sub != "none" else name
+        out.append({"label": label, "thread": int(r["thread"]), "tic": float(r["tic"]),
+                    "toc": float(r["toc"])})
     return out
 
 
