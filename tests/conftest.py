@@ -1,0 +1,98 @@
+"""Shared fixtures and particle set-ups for the oracle tests.
+
+64-bit JAX is enabled here once for the whole session (the flag is sticky).
+Compiled programs go to a persistent cache (``$JAXSPH_TEST_JIT_CACHE``, default
+``~/.cache/jaxsph/jit-tests``; set it empty to disable): compilation dominates
+the suite's time, and a warm cache cuts it by more than half.
+"""
+
+import functools
+import os
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+_CACHE = os.environ.get("JAXSPH_TEST_JIT_CACHE",
+                        os.path.join(os.path.expanduser("~"), ".cache", "jaxsph", "jit-tests"))
+if _CACHE:
+    jax.config.update("jax_compilation_cache_dir", _CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from jaxsph.state import KERNELS, Params, State  # noqa: E402
+
+DIMS = (1, 2, 3)
+DIM_KERNEL = [pytest.param(d, k, id=f"dim={d}-kernel={k}") for d in DIMS for k in KERNELS]
+DIM = [pytest.param(d, id=f"dim={d}") for d in DIMS]
+ETA = 1.2348
+
+
+def lattice(n: int, dim: int, box=(1.0, 1.0, 1.0)) -> np.ndarray:
+    """Cell-centred simple cubic lattice of n points per unit length, shape (n^dim·..., 3)."""
+    axes = []
+    for k in range(dim):
+        m = int(round(n * box[k]))
+        axes.append((np.arange(m) + 0.5) / n)
+    grids = np.meshgrid(*axes, indexing="ij")
+    x = np.zeros((grids[0].size, 3))
+    for k in range(dim):
+        x[:, k] = grids[k].reshape(-1)
+    return x
+
+
+def lattice_state(n: int, dim: int, kernel: str = "cubic_spline", box=(1.0, 1.0, 1.0), u=1.0):
+    """Uniform lattice at rest, rho0 = 1, h = eta / n; returns (state, params)."""
+    x = lattice(n, dim, box)
+    vol = float(np.prod(box[:dim]))
+    n_part = x.shape[0]
+    state = State.from_arrays(x=x, v=np.zeros_like(x), m=np.full(n_part, vol / n_part),
+                              h=np.full(n_part, ETA / n), u=np.full(n_part, u))
+    return state, Params(dim=dim, kernel=kernel, box=tuple(float(b) for b in box))
+
+
+def random_state(dim: int, n_part: int, kernel: str = "cubic_spline", seed: int = 0,
+                 h_spread: float = 1.0, box=(1.0, 1.0, 1.0), v_scale: float = 0.3):
+    """Random, non-uniform particles with random velocities, masses and energies.
+
+    Positions are uniform in the box, h = eta (V/N)^(1/d) times a log-uniform
+    factor in [1/h_spread, 1]; returns (state, params).
+    """
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n_part, 3))
+    x[:, :dim] = rng.random((n_part, dim)) * np.asarray(box[:dim])
+    v = np.zeros((n_part, 3))
+    v[:, :dim] = rng.normal(scale=v_scale, size=(n_part, dim))
+    vol = float(np.prod(box[:dim]))
+    h0 = ETA * (vol / n_part) ** (1.0 / dim)
+    h = h0 * np.exp(-rng.uniform(0.0, np.log(h_spread), n_part)) if h_spread > 1 else \
+        np.full(n_part, h0)
+    state = State.from_arrays(x=x, v=v, m=rng.uniform(0.5, 1.5, n_part) * vol / n_part, h=h,
+                              u=rng.uniform(0.5, 1.5, n_part))
+    return state, Params(dim=dim, kernel=kernel, box=tuple(float(b) for b in box))
+
+
+#: Particles per canonical random state, by dimension (shared to share compiles).
+N_STIRRED = {1: 100, 2: 256, 3: 512}
+
+
+@functools.lru_cache(maxsize=None)
+def stirred(dim: int, kernel: str = "cubic_spline", seed: int = 0):
+    """Initialised random, non-uniform state with random velocities, cached per session.
+
+    Returns (state, params, grid); the grid has a generous search margin so the
+    h solve never outruns it. Tests share these to share jit compilations.
+    """
+    from jaxsph import integrate
+
+    state, params = random_state(dim, N_STIRRED[dim], kernel, seed=seed, h_spread=3.0,
+                                 v_scale=0.5)
+    grid = integrate.allocate(state, params, search_margin=1.8)
+    return integrate.initialise(state, params, grid), params, grid
+
+
+@pytest.fixture
+def rng():
+    """A seeded numpy generator."""
+    return np.random.default_rng(12345)
