@@ -153,7 +153,11 @@ def _oracle_phases(state, params, dt):
     full, _ = integrate.derivatives(pred, params, grid)
     new = integrate.kick2(full, half, params, dt)
     new = new.replace(dt=integrate.timestep(new, params))
-    return {"start": state, "drift": pred, "density": full, "force": full, "kick2": new,
+    # Between kick1 and kick2 the C engine's v and u are the half-kicked full values
+    # (v_half, u_half; part.h), the predicted ones are internal: compare those. The
+    # density phase starts from the predicted values (set_state sets both).
+    drifted = pred.replace(v=half.v, u=half.u)
+    return {"start": state, "drift": drifted, "predicted": pred, "density": full, "force": full, "kick2": new,
             "timestep": new}
 
 
@@ -184,7 +188,7 @@ def localise(state, params, dt, engine, rtol: float) -> dict | None:
     """
     ref = _oracle_phases(state, params, dt)
     box = np.asarray(params.box, dtype=float)
-    order = [("drift", "start"), ("density", "drift"), ("force", "density"),
+    order = [("drift", "start"), ("density", "predicted"), ("force", "density"),
              ("kick2", None), ("timestep", "kick2")]
     for phase, start in order:
         if phase == "kick2":

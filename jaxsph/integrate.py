@@ -35,6 +35,10 @@ from jaxsph.state import ErrorCode, Params, State
 
 #: How often a driver reallocates and redoes one call before giving up.
 MAX_REDO = 8
+#: Largest factor by which the in-call rebuild of `derivatives` widens a search radius.
+REBUILD_MAX_GROWTH = 2.0
+#: Capacity head-room over the measured counts when an overflow is repaired.
+REDO_CAPACITY_FACTOR = 1.6
 #: Errors a reallocation can fix.
 CAPACITY_ERRORS = ErrorCode.CELL_OVERFLOW | ErrorCode.NEIGHBOUR_OVERFLOW | \
     ErrorCode.H_EXCEEDS_SEARCH_RADIUS
@@ -283,7 +287,10 @@ def derivatives(state: State, params: Params, grid: cells.CellGrid):
     first = _tables_and_h(state, params, grid, state.h)
 
     def rebuild(_):
+        # Past its search radius an iterate sees a truncated neighbour set and runs
+        # away; a legitimate solve moves h by far less than REBUILD_MAX_GROWTH.
         reached = density._unpermute(first[3].h_reached, first[0].order)
+        reached = jnp.minimum(reached, REBUILD_MAX_GROWTH * state.h)
         return _tables_and_h(state, params, grid, jnp.maximum(state.h, reached))
 
     again = first[3].h_ratio > 1.0
@@ -468,7 +475,10 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
     if previous is not None:
         margin = max(margin, previous.search_margin)
         kwargs.setdefault("chunk_pairs", previous.chunk_pairs)
-    if err & ErrorCode.H_EXCEEDS_SEARCH_RADIUS:
+    # A truncated table (capacity overflow) starves the h solve, which then grows h
+    # without bound: its H_EXCEEDS_SEARCH_RADIUS is spurious until the table is whole.
+    capacity = err & (ErrorCode.CELL_OVERFLOW | ErrorCode.NEIGHBOUR_OVERFLOW)
+    if err & ErrorCode.H_EXCEEDS_SEARCH_RADIUS and not capacity:
         ratio = float(_host(diag.h_ratio))
         if ratio > 1.0:    # the h solve outran its search radius even after a rebuild
             margin = max(margin * 1.25, margin * ratio * 1.05)
@@ -477,6 +487,9 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
     grid = cells.allocate(x, h, np.asarray(params.box, float), params.dim, params.kernel,
                           search_margin=margin, previous=previous,
                           min_search_radius=s_min_grid, **kwargs)
+    # After an overflow the counts are growing: leave more head-room than at the
+    # first allocation, so that a long run recompiles a few times, not every chunk.
+    factor = max(factor, REDO_CAPACITY_FACTOR)
     if diag is not None and previous is not None and \
             [lv.ncell for lv in grid.levels] == [lv.ncell for lv in previous.levels]:
         n = x.shape[0]

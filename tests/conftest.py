@@ -1,19 +1,25 @@
 """Shared fixtures and particle set-ups for the oracle tests.
 
 64-bit JAX is enabled here once for the whole session (the flag is sticky).
-Compiled programs go to a persistent cache (``$JAXSPH_TEST_JIT_CACHE``, default
-``~/.cache/jaxsph/jit-tests``; set it empty to disable): compilation dominates
-the suite's time, and a warm cache cuts it by more than half.
+Compilation dominates the suite's time: see the XLA flags below.
 """
 
 import functools
 import os
 
-import jax
+# Compilation dominates the oracle tests (small arrays, large programs): XLA's
+# backend optimisation level 0 compiles about 30 % faster; results stay within every
+# test's tolerance (they are the same equations, only less fused).
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 "
+                      "--xla_llvm_disable_expensive_passes=true")
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
-_CACHE = os.environ.get("JAXSPH_TEST_JIT_CACHE",
-                        os.path.join(os.path.expanduser("~"), ".cache", "jaxsph", "jit-tests"))
+# No persistent compilation cache: on CPU, jax 0.10 rejects every cached executable on
+# reload (jax-ml/jax#38445), and deserialising one is a known crash site; opt in with
+# $JAXSPH_TEST_JIT_CACHE=DIR.
+_CACHE = os.environ.get("JAXSPH_TEST_JIT_CACHE", "")
 if _CACHE:
     jax.config.update("jax_compilation_cache_dir", _CACHE)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
@@ -25,6 +31,12 @@ from jaxsph.state import KERNELS, Params, State  # noqa: E402
 
 DIMS = (1, 2, 3)
 DIM_KERNEL = [pytest.param(d, k, id=f"dim={d}-kernel={k}") for d in DIMS for k in KERNELS]
+#: The same for the loop tests, each of which compiles a step-sized program: CI runs
+#: them with the cubic spline (Wendland C2 is also cross-checked against the C engine
+#: in tests/test_lockstep.py), `-m slow` adds Wendland C2.
+DIM_KERNEL_LOOPS = [pytest.param(d, k, id=f"dim={d}-kernel={k}",
+                                 marks=() if k == "cubic_spline" else pytest.mark.slow)
+                    for d in DIMS for k in KERNELS]
 DIM = [pytest.param(d, id=f"dim={d}") for d in DIMS]
 ETA = 1.2348
 

@@ -133,8 +133,14 @@ def _build_mutant(tmp_path, name, relpath, old, new):
     return libs[0]
 
 
-@pytest.mark.parametrize("name, relpath, old, new, phase, fields", MUTATIONS,
-                         ids=[m[0] for m in MUTATIONS])
+#: Each mutant costs a C build and a fresh oracle compile (~40 s): CI runs one force-loop
+#: and one periodic-boundary bug, `-m slow` all four.
+_CI_MUTANTS = ("viscosity_sign", "periodic_pair_skipped")
+
+
+@pytest.mark.parametrize("name, relpath, old, new, phase, fields", [
+    pytest.param(*m, id=m[0], marks=() if m[0] in _CI_MUTANTS else pytest.mark.slow)
+    for m in MUTATIONS])
 def test_deliberate_bug_is_caught(tmp_path, name, relpath, old, new, phase, fields):
     lib = _build_mutant(tmp_path, name, relpath, old, new)
     env = dict(os.environ, JAXSPH_REFSPH_LIB=str(lib))

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import DIM, DIM_KERNEL, ETA, lattice_state, random_state
+from conftest import DIM, DIM_KERNEL_LOOPS, ETA, lattice_state, random_state
 
 from jaxsph import density, integrate, kernels
 
@@ -42,7 +42,7 @@ def _interior(state, params):
     return np.all((x[:, :d] > big_h) & (x[:, :d] < 1.0 - big_h), axis=1)
 
 
-@pytest.mark.parametrize("dim,kernel", DIM_KERNEL)
+@pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
 def test_lattice_density(dim, kernel):
     state, params = lattice_state(LATTICE_N[dim], dim, kernel)
     out = density.density_loop(state, params)
@@ -54,7 +54,7 @@ def test_lattice_density(dim, kernel):
     np.testing.assert_allclose(out.rot_v, 0.0, atol=1e-14)
 
 
-@pytest.mark.parametrize("dim,kernel", DIM_KERNEL)
+@pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
 def test_lattice_divergence_of_linear_field(dim, kernel):
     state, params = lattice_state(LATTICE_N[dim], dim, kernel)
     v = np.zeros_like(np.asarray(state.x))
@@ -68,7 +68,7 @@ def test_lattice_divergence_of_linear_field(dim, kernel):
     np.testing.assert_allclose(np.asarray(out.rot_v)[inner], 0.0, atol=1e-12)
 
 
-@pytest.mark.parametrize("dim,kernel", [p for p in DIM_KERNEL if p.values[0] > 1])
+@pytest.mark.parametrize("dim,kernel", [p for p in DIM_KERNEL_LOOPS if p.values[0] > 1])
 def test_lattice_curl_of_rotation(dim, kernel):
     state, params = lattice_state(LATTICE_N[dim], dim, kernel)
     x = np.asarray(state.x)
@@ -82,7 +82,7 @@ def test_lattice_curl_of_rotation(dim, kernel):
     np.testing.assert_allclose(np.asarray(out.div_v)[inner], 0.0, atol=1e-12)
 
 
-@pytest.mark.parametrize("dim,kernel", DIM_KERNEL)
+@pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
 def test_matches_brute_force_twin(dim, kernel):
     state, params = random_state(dim, {1: 120, 2: 300, 3: 500}[dim], kernel, seed=dim,
                                  h_spread=10.0)
@@ -95,7 +95,7 @@ def test_matches_brute_force_twin(dim, kernel):
                                    atol=RTOL_TWIN * scale, err_msg=name)
 
 
-@pytest.mark.parametrize("dim,kernel", DIM_KERNEL)
+@pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
 def test_h_solve_converges_to_root(dim, kernel):
     state, params = random_state(dim, {1: 100, 2: 300, 3: 500}[dim], kernel, seed=10 + dim)
     # random positions: h differs a lot from the first guess; the driver redoes
@@ -183,7 +183,7 @@ def test_gradient_wrt_eta():
     assert float(g) == pytest.approx(float(fd), rel=1e-7)
 
 
-@pytest.mark.parametrize("dim,kernel", DIM_KERNEL)
+@pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
 def test_no_nan_gradient_on_lattice(dim, kernel):
     """Self pairs at r = 0 and a vanishing curl must not poison gradients."""
     state, params = lattice_state(LATTICE_N[dim], dim, kernel)

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import DIM, DIM_KERNEL, lattice_state, stirred
+from conftest import DIM, DIM_KERNEL_LOOPS, lattice_state, stirred
 
 from jaxsph import cells, force, integrate
 
@@ -23,7 +23,7 @@ def _initialised_random(dim, kernel="cubic_spline"):
     return state, params
 
 
-@pytest.mark.parametrize("dim,kernel", DIM_KERNEL)
+@pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
 def test_conservation_one_evaluation(dim, kernel):
     state, params = _initialised_random(dim, kernel)
     m, v, a, du = state.m, state.v, state.a_hydro, state.u_dt
@@ -38,7 +38,7 @@ def test_conservation_one_evaluation(dim, kernel):
     assert bool(jnp.any(state.balsara > 0))
 
 
-@pytest.mark.parametrize("dim,kernel", DIM_KERNEL)
+@pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
 def test_matches_brute_force_twin(dim, kernel):
     state, params = _initialised_random(dim, kernel)
     ref = force.force_loop_brute(state, params)
@@ -53,7 +53,7 @@ def test_matches_brute_force_twin(dim, kernel):
                                    atol=RTOL_TWIN * scale, err_msg=name)
 
 
-@pytest.mark.parametrize("dim,kernel", DIM_KERNEL)
+@pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
 def test_lattice_at_rest_has_no_acceleration(dim, kernel):
     n = {1: 40, 2: 16, 3: 12}[dim]
     state, params = lattice_state(n, dim, kernel)

@@ -109,6 +109,7 @@ def test_step_requires_a_time_step():
         integrate.step(state, params)
 
 
+@pytest.mark.slow  # tests/test_gradients.py checks evolve gradients in CI
 def test_evolve_gradient_matches_finite_differences():
     """Gradients through 3 steps (h solves included) against central differences.
 
@@ -133,6 +134,7 @@ def test_evolve_gradient_matches_finite_differences():
         assert abs(float(g[i, k] - fd)) <= 1e-6 * float(jnp.max(jnp.abs(g)))
 
 
+@pytest.mark.slow  # two long compiles; evolve is exercised in CI by tests/test_gradients.py
 def test_evolve_matches_repeated_steps():
     state, params, grid = _stirred(1, seed=11)
     dt = 0.5 * float(state.dt)

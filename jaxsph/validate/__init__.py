@@ -209,7 +209,7 @@ def write_ecsv(report: CaseReport, path) -> Path:
 
 
 def validate_all(outdir, size: str = "ci", progress: bool = True, results_md=None,
-                 cases=ALL_CASES, engines=ENGINES) -> bool:
+                 cases=ALL_CASES, engines=ENGINES, convergence: bool = True) -> bool:
     """Every case on every engine; optionally write the results table (Markdown).
 
     Parameters
@@ -224,6 +224,9 @@ def validate_all(outdir, size: str = "ci", progress: bool = True, results_md=Non
         Write a Markdown results table there (``validation/RESULTS.md``).
     cases, engines : sequence of str
         Subsets to run.
+    convergence : bool
+        With ``results_md``: also run the convergence study
+        (`jaxsph.validate.convergence`) of the cases among ``cases``.
 
     Returns
     -------
@@ -238,6 +241,15 @@ def validate_all(outdir, size: str = "ci", progress: bool = True, results_md=Non
             reports.append(validate_case(case, engine=engine, size=size,
                                          outdir=Path(outdir) / engine, progress=progress))
             print(reports[-1].summary())
+    studies = []
+    if results_md is not None and convergence:
+        from jaxsph.validate import convergence as conv
+
+        for case in (c for c in conv.STUDY if c in cases):
+            studies.append(conv.run_study(case, progress=progress))
+            s = studies[-1]
+            print(f"convergence {case}: " + ", ".join(
+                f"{k} order {p:.2f}" for k, p in s.orders.items()))
     if results_md is not None:
-        write_results_md(reports, Path(results_md), Path(outdir), _provenance())
+        write_results_md(reports, Path(results_md), Path(outdir), _provenance(), studies)
     return all(r.passed for r in reports)

@@ -7,7 +7,8 @@ import shutil
 from pathlib import Path
 
 
-def write_results_md(reports, path: Path, outdir: Path, provenance: dict) -> Path:
+def write_results_md(reports, path: Path, outdir: Path, provenance: dict,
+                     studies=()) -> Path:
     """Write one table row per (case, engine, gate), plus the profile plots.
 
     Parameters
@@ -20,6 +21,8 @@ def write_results_md(reports, path: Path, outdir: Path, provenance: dict) -> Pat
         Where the runs' files are; their PNGs are copied beside ``path``.
     provenance : dict
         Command, date, machine and versions for the header.
+    studies : list of convergence.Study
+        Convergence studies for their own section.
 
     Returns
     -------
@@ -58,6 +61,10 @@ def write_results_md(reports, path: Path, outdir: Path, provenance: dict) -> Pat
         for g in r.gates:
             lines.append(f"| {r.case} | {r.engine} | {g.name} | {g.measured:.4e} | "
                          f"{g.op} {g.threshold:.4e} | {'yes' if g.passed else '**no**'} |")
+    if studies:
+        from jaxsph.validate.convergence import markdown
+
+        lines += [""] + markdown(studies)
     lines += ["", "## Profiles", ""]
     for r in reports:
         for f in r.files:
