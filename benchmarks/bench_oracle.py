@@ -61,8 +61,10 @@ def _one(n: int, repeat: int, stir: float) -> dict:
         times.append(time.perf_counter() - t0)
     return dict(n=n, N=n_part, s_per_step=float(np.median(times)), t_min=float(min(times)),
                 t_first=t_first, t_init=t_init, iterations=int(diag.iterations),
-                K=grid.max_neighbours, C=grid.cell_capacity, ncell=list(grid.ncell),
-                max_count=int(diag.max_count),
+                K=max(lv.max_neighbours for lv in grid.levels),
+                C=max(lv.home_capacity for lv in grid.levels),
+                ncell=[list(lv.ncell) for lv in grid.levels],
+                max_count=int(np.max(np.asarray(diag.max_count))),
                 maxrss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
 

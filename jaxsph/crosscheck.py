@@ -157,8 +157,8 @@ def _oracle_phases(state, params, dt):
     # (v_half, u_half; part.h), the predicted ones are internal: compare those. The
     # density phase starts from the predicted values (set_state sets both).
     drifted = pred.replace(v=half.v, u=half.u)
-    return {"start": state, "drift": drifted, "predicted": pred, "density": full, "force": full, "kick2": new,
-            "timestep": new}
+    return {"start": state, "drift": drifted, "predicted": pred, "density": full,
+            "force": full, "kick2": new, "timestep": new}
 
 
 def localise(state, params, dt, engine, rtol: float) -> dict | None:

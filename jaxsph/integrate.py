@@ -35,8 +35,6 @@ from jaxsph.state import ErrorCode, Params, State
 
 #: How often a driver reallocates and redoes one call before giving up.
 MAX_REDO = 8
-#: Largest factor by which the in-call rebuild of `derivatives` widens a search radius.
-REBUILD_MAX_GROWTH = 2.0
 #: Capacity head-room over the measured counts when an overflow is repaired.
 REDO_CAPACITY_FACTOR = 1.6
 #: Errors a reallocation can fix.
@@ -287,10 +285,7 @@ def derivatives(state: State, params: Params, grid: cells.CellGrid):
     first = _tables_and_h(state, params, grid, state.h)
 
     def rebuild(_):
-        # Past its search radius an iterate sees a truncated neighbour set and runs
-        # away; a legitimate solve moves h by far less than REBUILD_MAX_GROWTH.
         reached = density._unpermute(first[3].h_reached, first[0].order)
-        reached = jnp.minimum(reached, REBUILD_MAX_GROWTH * state.h)
         return _tables_and_h(state, params, grid, jnp.maximum(state.h, reached))
 
     again = first[3].h_ratio > 1.0
@@ -475,10 +470,7 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
     if previous is not None:
         margin = max(margin, previous.search_margin)
         kwargs.setdefault("chunk_pairs", previous.chunk_pairs)
-    # A truncated table (capacity overflow) starves the h solve, which then grows h
-    # without bound: its H_EXCEEDS_SEARCH_RADIUS is spurious until the table is whole.
-    capacity = err & (ErrorCode.CELL_OVERFLOW | ErrorCode.NEIGHBOUR_OVERFLOW)
-    if err & ErrorCode.H_EXCEEDS_SEARCH_RADIUS and not capacity:
+    if err & ErrorCode.H_EXCEEDS_SEARCH_RADIUS:
         ratio = float(_host(diag.h_ratio))
         if ratio > 1.0:    # the h solve outran its search radius even after a rebuild
             margin = max(margin * 1.25, margin * ratio * 1.05)

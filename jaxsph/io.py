@@ -385,7 +385,7 @@ def _write_hydro_scheme(g, params) -> None:
 
 
 def _text(value) -> np.bytes_:
-    """A string attribute as SWIFT writes it: fixed-length ASCII (swiftsimio decodes bytes)."""
+    """Return a string attribute as SWIFT writes it: fixed-length bytes (swiftsimio)."""
     return np.bytes_(str(value).encode("utf-8"))
 
 

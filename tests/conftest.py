@@ -27,7 +27,20 @@ if _CACHE:
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from jaxsph.simulate import release_compiled_programs  # noqa: E402
 from jaxsph.state import KERNELS, Params, State  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _bounded_mappings():
+    """Free compiled programs once a worker holds many mappings (see simulate.MAX_MAPPINGS).
+
+    A session compiles hundreds of step-sized programs; without this a worker dies
+    with "LLVM compilation error: Cannot allocate memory" and a segfault.
+    """
+    yield
+    release_compiled_programs()
+
 
 DIMS = (1, 2, 3)
 DIM_KERNEL = [pytest.param(d, k, id=f"dim={d}-kernel={k}") for d in DIMS for k in KERNELS]

@@ -17,7 +17,7 @@ import pytest
 
 from jaxsph import cases, crosscheck, engine_c, io
 from jaxsph.compare import RTOL_LOCKSTEP
-from jaxsph.state import Params, State
+from jaxsph.state import State
 
 REPO = Path(__file__).resolve().parent.parent
 LOCKSTEP_STEPS = 5  # issue 4: "lockstep cross-checks of >= 5 steps on all six cases"
@@ -81,14 +81,16 @@ def test_crosscheck_user_ics_file(tmp_path):
 
 def test_free_run_to_end_sod_1d():
     state, params, info = cases.build_ics("sod_1d")
-    rep = crosscheck.run(state, params, lockstep=False, t_end=info.t_end, progress=False)
+    rep = crosscheck.run(state, params, steps=None, lockstep=False, t_end=info.t_end,
+                         progress=False)
     assert rep.passed, rep.summary()
     assert abs(rep.steps[-1].t - info.t_end) <= 1e-12
 
 
 def test_free_run_to_end_sedov_1d():
     state, params, info = cases.build_ics("sedov_1d")
-    rep = crosscheck.run(state, params, lockstep=False, t_end=info.t_end, progress=False)
+    rep = crosscheck.run(state, params, steps=None, lockstep=False, t_end=info.t_end,
+                         progress=False)
     assert rep.passed, rep.summary()
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsph.simulate import release_compiled_programs
 from jaxsph.validate import sedov as sedov_gates
 from jaxsph.validate import sod as sod_gates
 from jaxsph.validate.gates import Gate, load_thresholds
@@ -240,7 +241,8 @@ def validate_all(outdir, size: str = "ci", progress: bool = True, results_md=Non
         for engine in engines:
             reports.append(validate_case(case, engine=engine, size=size,
                                          outdir=Path(outdir) / engine, progress=progress))
-            print(reports[-1].summary())
+            print(reports[-1].summary(), flush=True)
+            release_compiled_programs(force=True)   # no two cases share a program
     studies = []
     if results_md is not None and convergence:
         from jaxsph.validate import convergence as conv
