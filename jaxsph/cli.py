@@ -114,12 +114,14 @@ def cmd_validate(args) -> int:
     from jaxsph import validate
 
     if args.all:
+        engines = validate.ENGINES if args.engine is None else (args.engine,)
         ok = validate.validate_all(Path(args.output), size=args.size, progress=not args.quiet,
-                                   results_md=Path(args.results) if args.results else None)
+                                   results_md=Path(args.results) if args.results else None,
+                                   engines=engines)
         return EXIT_OK if ok else EXIT_CHECK_FAILED
     if not args.case:
         raise UsageError("give a CASE or --all")
-    report = validate.validate_case(args.case, engine=args.engine, size=args.size,
+    report = validate.validate_case(args.case, engine=args.engine or "jax", size=args.size,
                                     outdir=Path(args.output), threads=args.threads,
                                     mode=args.mode, progress=not args.quiet)
     print(report.summary())
@@ -214,8 +216,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("validate", help="run a case and check it against the exact solution")
     sp.add_argument("case", nargs="?")
-    sp.add_argument("--all", action="store_true", help="every case on both engines")
-    sp.add_argument("--engine", choices=("jax", "c"), default="jax")
+    sp.add_argument("--all", action="store_true",
+                    help="every case on both engines (or on --engine only)")
+    sp.add_argument("--engine", choices=("jax", "c"), default=None,
+                    help="engine (default jax; with --all both)")
     sp.add_argument("--size", choices=("ci", "full"), default="ci")
     add_engine_opts(sp)
     sp.add_argument("-o", "--output", default="validation_out", metavar="DIR")

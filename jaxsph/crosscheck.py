@@ -293,7 +293,7 @@ def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "sym
     max_steps = steps if steps is not None else 10**9
     with engine_c.Engine.from_state(state, params, threads=threads, mode=mode) as eng:
         eng.initialise()
-        k = 0
+        k, grid = 0, None
         while k < max_steps and (t_end is None or float(oracle.t) < t_end):
             k += 1
             o_dt, o_land = _clamped(float(dt) if dt is not None else float(oracle.dt),
@@ -305,7 +305,7 @@ def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "sym
                 c_dt, c_land = _clamped(float(dt) if dt is not None else eng.dt, eng.time,
                                         t_end)
             start = oracle
-            oracle = integrate.step(oracle, params, o_dt)
+            oracle, grid = integrate.step_keeping_grid(oracle, params, o_dt, grid)
             if o_land:
                 oracle = oracle.replace(t=jnp.asarray(t_end, jnp.float64))
             if eng.time < (t_end if t_end is not None else np.inf):

@@ -687,6 +687,33 @@ def step(state: State, params: Params, dt=None, grid: cells.CellGrid | None = No
     return new
 
 
+def step_keeping_grid(state: State, params: Params, dt, grid: cells.CellGrid | None):
+    """`step`, also returning the capacities it used (for a host loop of single steps).
+
+    A loop that calls `step` without a grid measures new capacities every step, and
+    capacities that move between buckets recompile the step; this one keeps them
+    until an overflow makes the driver reallocate.
+
+    Parameters
+    ----------
+    state, params, dt
+        As for `step` (dt required).
+    grid : cells.CellGrid or None
+        Capacities from the previous call (None: measure).
+
+    Returns
+    -------
+    state : State
+        State at ``t + dt``.
+    grid : cells.CellGrid
+        Capacities to pass to the next call.
+    """
+    check_input(state, params)
+    dt_ = jnp.asarray(dt, jnp.float64)
+    new, _, grid = _drive(lambda g: _step_jit(state, params, dt_, g), state, params, grid)
+    return new, grid
+
+
 def _sqrt_split(n: int) -> tuple[int, int, int]:
     """(blocks, block length, remainder) for two-level checkpointing of n steps."""
     if n <= 4:

@@ -1,7 +1,7 @@
 """CI validation gates: built-in cases run to their end time on both engines (issue 4).
 
-``sod_1d`` and ``sedov_1d`` run in CI on both engines, ``sedov_2d`` on the C engine;
-the rest is marked slow (``jaxsph validate --all`` runs every case on both). Every gate of
+``sod_1d``, ``sedov_1d`` and ``sedov_2d`` run in CI on the C engine; the rest is marked
+slow (``jaxsph validate --all`` runs every case on both engines). Every gate of
 ``validation/thresholds.toml`` must pass: the Sod plateau, shock and contact, the
 L1 norms and the convergence order, the Sedov peak radius and height, and mass,
 momentum and energy conservation.
@@ -15,19 +15,19 @@ from jaxsph.validate import validate_case
 needs_c = pytest.mark.skipif(not engine_c.available(), reason="C engine library not built")
 
 slow = pytest.mark.slow
-#: (case, engine): CI runs sod_1d and sedov_1d on both engines and sedov_2d on the C
-#: engine; sedov_2d on the oracle (4096 particles, 178 steps, several recompiles:
-#: minutes) and the heavier cases run under `pytest -m slow` and `jaxsph validate --all`.
-RUNS = [
-    pytest.param("sod_1d", "jax", id="sod_1d-jax"),
-    pytest.param("sod_1d", "c", id="sod_1d-c", marks=needs_c),
-    pytest.param("sedov_1d", "jax", id="sedov_1d-jax"),
-    pytest.param("sedov_1d", "c", id="sedov_1d-c", marks=needs_c),
-    pytest.param("sedov_2d", "jax", id="sedov_2d-jax", marks=slow),
-    pytest.param("sedov_2d", "c", id="sedov_2d-c", marks=needs_c),
-] + [pytest.param(case, engine, id=f"{case}-{engine}",
-                  marks=[slow] + ([needs_c] if engine == "c" else []))
-     for case in ("sod_2d", "sod_3d", "sedov_3d") for engine in ("jax", "c")]
+#: (case, engine): CI runs sod_1d, sedov_1d and sedov_2d on the C engine. On the oracle
+#: each costs minutes of XLA compilation on a 2-core machine (sod_1d alone runs at two
+#: resolutions and recompiles as its capacities grow), so they are marked slow; in CI
+#: the oracle's trajectories of sod_1d and sedov_1d are instead pinned to the C
+#: engine's to 1e-8 over the whole run by the free-run cross-check
+#: (tests/test_crosscheck.py), and `jaxsph validate --all` runs every case on both.
+RUNS = [pytest.param(case, "c", id=f"{case}-c", marks=needs_c)
+        for case in ("sod_1d", "sedov_1d", "sedov_2d")]
+RUNS += [pytest.param(case, "jax", id=f"{case}-jax", marks=slow)
+         for case in ("sod_1d", "sedov_1d", "sedov_2d")]
+RUNS += [pytest.param(case, engine, id=f"{case}-{engine}",
+                      marks=[slow] + ([needs_c] if engine == "c" else []))
+         for case in ("sod_2d", "sod_3d", "sedov_3d") for engine in ("jax", "c")]
 
 
 @pytest.mark.parametrize("case, engine", RUNS)
