@@ -955,6 +955,11 @@ def _run(state, params, t_end, callback, dt, max_steps, chunk_steps, grid):
                 break
             redos += 1
             grid = allocate(start, params, previous=grid, diag=diag)
+            # Each new capacity compiles a new chunk program: a long run that repairs
+            # often would otherwise exhaust the process's memory mappings.
+            from jaxsph.simulate import release_compiled_programs
+
+            release_compiled_programs()
         state = new
         steps += int(k)
         if callback is not None:
