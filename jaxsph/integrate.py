@@ -681,10 +681,7 @@ def step(state: State, params: Params, dt=None, grid: cells.CellGrid | None = No
     RuntimeError
         Unconverged h (ids named) or non-finite values, when values are concrete.
     """
-    check_input(state, params)
-    dt_ = _step_dt(state, dt)
-    new, _, _ = _drive(lambda g: _step_jit(state, params, dt_, g), state, params, grid)
-    return new
+    return step_keeping_grid(state, params, _step_dt(state, dt), grid)[0]
 
 
 def step_keeping_grid(state: State, params: Params, dt, grid: cells.CellGrid | None):

@@ -61,7 +61,6 @@ def run_study(case: str, engine: str = "c", resolutions=None, threads: int = 1,
     -------
     Study
     """
-    from jaxsph import cases, simulate
     from jaxsph import validate as v
     from jaxsph.validate import sedov as sedov_gates
     from jaxsph.validate import sod as sod_gates
@@ -71,10 +70,7 @@ def run_study(case: str, engine: str = "c", resolutions=None, threads: int = 1,
     norms: dict[str, list[float]] = {}
     counts = []
     for n in resolutions:
-        state, params, info = cases.build_ics(case, size="ci", n=n)
-        result = simulate.run(state, params, engine=engine, t_end=info.t_end,
-                              threads=threads, snapshots=0, progress=progress,
-                              desc=f"{case} n={n} [{engine}]")
+        result, info = v._run(case, engine, "ci", threads, "symmetric", progress, n=n)
         final = result.state.to_numpy()
         prob = v._problem(info, result.t)
         if info.kind == "sod":
