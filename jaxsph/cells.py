@@ -59,6 +59,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsph import kernels
+from jaxsph.compilation import sized_jit
 from jaxsph.state import ErrorCode
 
 #: Relative slack on the squared search radius: a pair within 1e-9 of the edge is
@@ -75,6 +76,16 @@ CAPACITY_FACTOR = 1.25
 CHUNK_PAIRS = 1 << 22
 #: Most grid levels (a factor 2^(MAX_LEVELS-1) between the finest and coarsest cell).
 MAX_LEVELS = 6
+#: When a reallocation must make the cells larger (h grew past them), they are sized
+#: for GRID_GROWTH times the largest search radius, so that a run whose h keeps
+#: growing (a blast's centre) reshapes its grid, and recompiles, a few times only.
+#: Cheap: the levels below are still powers of two finer, and each particle still
+#: sits on the finest level that holds its search radius.
+GRID_GROWTH = 1.3
+#: A reallocation keeps the previous level shapes while they still hold every search
+#: radius and their finest cells are at most this factor (per axis) larger than the
+#: shapes measured afresh would be.
+GRID_KEEP = 1.5
 
 
 def bucket(n: int) -> int:
@@ -138,11 +149,17 @@ class CellGrid:
         ``S_i = search_margin · gamma_K · h_i``.
     chunk_pairs : int
         Candidate pairs per chunk of the build (bounds its memory).
+    grid_margin : float
+        The ``grid_margin`` the shapes were measured with (kept by reallocations).
+    max_levels : int
+        The ``max_levels`` the shapes were measured with (kept by reallocations).
     """
 
     levels: tuple[Level, ...]
     search_margin: float = SEARCH_MARGIN
     chunk_pairs: int = CHUNK_PAIRS
+    grid_margin: float = GRID_MARGIN
+    max_levels: int = MAX_LEVELS
 
     @classmethod
     def single(cls, ncell, n: int, cell_capacity: int, max_neighbours: int,
@@ -590,7 +607,7 @@ def build(x, s, box, grid: CellGrid, dim: int) -> Neighbours:
                       max_count=max_count)
 
 
-_build_jit = jax.jit(build, static_argnames=("grid", "dim"))
+_build_jit = sized_jit(build, static_argnames=("grid", "dim"))
 
 
 def grid_shape(s_max: float, box, dim: int,
@@ -670,9 +687,10 @@ def _occupancies(x, s, box, dim, shapes):
 
 
 def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_MARGIN,
-             grid_margin: float = GRID_MARGIN, capacity_factor: float = CAPACITY_FACTOR,
+             grid_margin: float | None = None, capacity_factor: float = CAPACITY_FACTOR,
              chunk_pairs: int = CHUNK_PAIRS, previous: CellGrid | None = None,
-             min_search_radius: float = 0.0, max_levels: int = MAX_LEVELS) -> CellGrid:
+             min_search_radius: float = 0.0, max_levels: int | None = None,
+             refine: bool = True) -> CellGrid:
     """Measure capacities on the host and return a `CellGrid` (not jit-compatible).
 
     Parameters
@@ -689,19 +707,26 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
         Kernel name (for gamma_K).
     search_margin : float
         Search radius in units of gamma_K h.
-    grid_margin : float
-        Cell sides in units of the search radii they must hold.
+    grid_margin : float, optional
+        Cell sides in units of the search radii they must hold (default: the
+        previous grid's, else `GRID_MARGIN`).
     capacity_factor : float
         Head-room multiplying measured occupancies and neighbour counts.
     chunk_pairs : int
         Candidate pairs per build chunk.
     previous : CellGrid, optional
-        A grid that overflowed: where the level structure is unchanged, no
-        capacity shrinks below (or stays at) its value.
+        A grid that overflowed. Its level shapes are kept while they hold every
+        search radius and are not much coarser than needed (`GRID_KEEP`); when
+        the cells must grow, they grow for `GRID_GROWTH` times the largest radius.
+        Where the shapes are kept, no capacity shrinks below its old value.
     min_search_radius : float
         Size the coarsest cells for at least this search radius.
-    max_levels : int
-        Most grid levels.
+    max_levels : int, optional
+        Most grid levels (default: the previous grid's, else `MAX_LEVELS`).
+    refine : bool
+        With ``previous``: whether valid old shapes may give way to finer fresh
+        ones (off when the failed call's h cannot be trusted, which the fresh
+        shapes would then not hold).
 
     Returns
     -------
@@ -711,9 +736,16 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
     x, h, box = (np.asarray(jax.device_get(jax.lax.stop_gradient(a)), dtype=np.float64)
                  for a in (x, h, box))
     n = x.shape[0]
+    if grid_margin is None:
+        grid_margin = previous.grid_margin if previous is not None else GRID_MARGIN
+    if max_levels is None:
+        max_levels = previous.max_levels if previous is not None else MAX_LEVELS
     s = search_margin * kernels.kernel_gamma(dim, kernel) * h
     s_max = max(float(s.max()), float(min_search_radius))
     shapes = _level_shapes(s, box, dim, grid_margin, s_max, max_levels)
+    if previous is not None:
+        shapes = _reallocated_shapes(previous, shapes, s, box, dim, grid_margin, s_max,
+                                     max_levels, refine)
     counts, homes, cums = _occupancies(x, s, box, dim, shapes)
     f = capacity_factor
     single = len(shapes) == 1
@@ -736,7 +768,32 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
                         max_neighbours=max(lv.max_neighbours, old.max_neighbours))
                   for lv, old in zip(levels, previous.levels, strict=True)]
     return CellGrid(levels=tuple(levels), search_margin=float(search_margin),
-                    chunk_pairs=int(chunk_pairs))
+                    chunk_pairs=int(chunk_pairs), grid_margin=float(grid_margin),
+                    max_levels=int(max_levels))
+
+
+def _top_side(shapes, box, dim) -> float:
+    """Side of the coarsest level's cells (inf where no axis has 3 cells or more)."""
+    cand = [box[k] / shapes[-1][k] for k in range(dim) if shapes[-1][k] >= 3]
+    return min(cand) if cand else np.inf
+
+
+def _reallocated_shapes(previous, fresh, s, box, dim, grid_margin, s_max, max_levels, refine):
+    """Level shapes for a reallocation: keep, grow with head-room, or take ``fresh``.
+
+    Every change of shape is a new program to compile, so a long run must not
+    follow its h step by step: the old shapes stay while they are valid (the
+    coarsest cells hold ``s_max``) and their finest cells are within `GRID_KEEP`
+    of the fresh ones; cells that must grow are sized for ``GRID_GROWTH · s_max``.
+    """
+    old = [tuple(lv.ncell) for lv in previous.levels]
+    if old == list(fresh):
+        return fresh
+    if s_max <= _top_side(old, box, dim):
+        if not refine or all(fresh[0][k] <= GRID_KEEP * old[0][k] for k in range(dim)):
+            return old
+        return fresh
+    return _level_shapes(s, box, dim, grid_margin, s_max * GRID_GROWTH, max_levels)
 
 
 def brute_neighbours(x, s, box, dim: int):

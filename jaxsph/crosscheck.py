@@ -293,51 +293,99 @@ def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "sym
     max_steps = steps if steps is not None else 10**9
     with engine_c.Engine.from_state(state, params, threads=threads, mode=mode) as eng:
         eng.initialise()
-        k, grid = 0, None
-        while k < max_steps and (t_end is None or float(oracle.t) < t_end):
-            k += 1
-            o_dt, o_land = _clamped(float(dt) if dt is not None else float(oracle.dt),
-                                    float(oracle.t), t_end)
-            if lockstep:
-                eng.set_state(oracle)
-                c_dt, c_land = o_dt, o_land
-            else:
-                c_dt, c_land = _clamped(float(dt) if dt is not None else eng.dt, eng.time,
-                                        t_end)
-            start = oracle
-            oracle, grid = integrate.step_keeping_grid(oracle, params, o_dt, grid)
-            if o_land:
-                oracle = oracle.replace(t=jnp.asarray(t_end, jnp.float64))
-            if eng.time < (t_end if t_end is not None else np.inf):
-                eng.step(c_dt)
-                if c_land:
-                    eng.set_time(t_end)
-            ref, got = oracle.to_numpy(), eng.fields()
-            diffs = compare_states(ref, got, fields=COMPARED_FIELDS, box=box, dim=params.dim)
-            bad = _worst(diffs, rtol)
-            report.steps.append(StepRecord(k, float(oracle.t), o_dt, diffs, bad is None))
-            if bar is not None:
-                bar.update(1)
-            if lockstep and bad is not None:
-                report.failure = {"step": k, **bad.as_dict()}
-                loc = localise(start, params, o_dt, eng, rtol)
-                if loc:
-                    report.failure.update(loc)
-                break
-            if not lockstep and bad is not None and report.first_divergence is None:
-                report.first_divergence = {"step": k, **bad.as_dict()}
-        if not lockstep:
-            report.final_l1_rho = _relative_l1(oracle.to_numpy()["rho"], eng.get("rho"))
-            finite = all(np.all(np.isfinite(eng.get(f))) for f in ("x", "v", "u", "rho"))
-            if not finite or not report.final_l1_rho <= FREE_RUN_L1:
-                report.failure = {"step": k, "field": "rho", "id": -1, "max_rel":
-                                  report.final_l1_rho, "a": np.nan, "b": np.nan,
-                                  "reason": f"final relative L1 distance of rho "
-                                            f"{report.final_l1_rho:.3e} > {FREE_RUN_L1:g}"
-                                  if finite else "non-finite fields in the C engine"}
+        if lockstep:
+            _lockstep(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar)
+        else:
+            _free_run(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar)
     if bar is not None:
         bar.close()
     return report
+
+
+def _lockstep(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar):
+    """Before every step the C engine takes the oracle's state; stop at the first failure."""
+    from jaxsph import integrate
+
+    k, grid = 0, None
+    while k < max_steps and (t_end is None or float(oracle.t) < t_end):
+        k += 1
+        o_dt, o_land = _clamped(float(dt) if dt is not None else float(oracle.dt),
+                                float(oracle.t), t_end)
+        eng.set_state(oracle)
+        start = oracle
+        oracle, grid = integrate.step_keeping_grid(oracle, params, o_dt, grid)
+        if o_land:
+            oracle = oracle.replace(t=jnp.asarray(t_end, jnp.float64))
+        eng.step(o_dt)
+        if o_land:
+            eng.set_time(t_end)
+        diffs = compare_states(oracle.to_numpy(), eng.fields(), fields=COMPARED_FIELDS,
+                               box=box, dim=params.dim)
+        bad = _worst(diffs, rtol)
+        report.steps.append(StepRecord(k, float(oracle.t), o_dt, diffs, bad is None))
+        if bar is not None:
+            bar.update(1)
+        if bad is not None:
+            report.failure = {"step": k, **bad.as_dict()}
+            loc = localise(start, params, o_dt, eng, rtol)
+            if loc:
+                report.failure.update(loc)
+            return
+
+
+#: Particle-field values a free run's oracle chunk may hold (its steps' records).
+FREE_RUN_RECORD_VALUES = 4_000_000
+
+
+def _free_run(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar):
+    """Two trajectories, each engine with its own step; compare after every step.
+
+    The oracle runs in jitted chunks of steps (`integrate.run` with ``record``),
+    which hand back every step's fields; the C engine then takes those steps one
+    by one, each compared with the oracle's record of the same step.
+    """
+    from jaxsph import integrate
+
+    ids = np.asarray(oracle.id)
+    fields = tuple(f for f in COMPARED_FIELDS if f != "dt") + ("dt",)
+    per_step = sum(int(np.prod(np.shape(getattr(oracle, f)))) for f in fields)
+    chunk = int(np.clip(FREE_RUN_RECORD_VALUES // max(per_step, 1), 1, 64))
+    end = np.inf if t_end is None else float(t_end)
+    k = 0
+
+    def compare_chunk(_state, info):
+        nonlocal k
+        rec = info.records
+        for j in range(rec["t"].shape[0]):
+            k += 1
+            if eng.time < end:
+                c_dt, c_land = _clamped(float(dt) if dt is not None else eng.dt, eng.time,
+                                        t_end)
+                eng.step(c_dt)
+                if c_land:
+                    eng.set_time(t_end)
+            ref = {f: rec[f][j] for f in fields}
+            ref["id"] = ids
+            diffs = compare_states(ref, eng.fields(), fields=COMPARED_FIELDS, box=box,
+                                   dim=params.dim)
+            bad = _worst(diffs, rtol)
+            report.steps.append(StepRecord(k, float(rec["t"][j]), float(rec["step_dt"][j]),
+                                           diffs, bad is None))
+            if bar is not None:
+                bar.update(1)
+            if bad is not None and report.first_divergence is None:
+                report.first_divergence = {"step": k, **bad.as_dict()}
+
+    oracle = integrate.run(oracle, params, end, compare_chunk, dt=dt, max_steps=max_steps,
+                           chunk_steps=chunk, record=fields)
+    report.final_l1_rho = _relative_l1(oracle.to_numpy()["rho"], eng.get("rho"))
+    finite = all(np.all(np.isfinite(eng.get(f))) for f in ("x", "v", "u", "rho"))
+    if not finite or not report.final_l1_rho <= FREE_RUN_L1:
+        report.failure = {"step": k, "field": "rho", "id": -1, "max_rel":
+                          report.final_l1_rho, "a": np.nan, "b": np.nan,
+                          "reason": f"final relative L1 distance of rho "
+                                    f"{report.final_l1_rho:.3e} > {FREE_RUN_L1:g}"
+                          if finite else "non-finite fields in the C engine"}
 
 
 def _relative_l1(a, b) -> float:

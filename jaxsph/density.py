@@ -283,8 +283,11 @@ def _newton(pairs: Pairs, h0, s, params: Params):
         newton = jnp.where(bad, jnp.where(f < 0, 2.0 * h, 0.5 * h), newton)
         newton = jnp.minimum(jnp.maximum(newton, 0.5 * h), 2.0 * h)
         newton = jnp.minimum(jnp.maximum(newton, left_n), right_n)
-        # Step 2: no neighbour j != i inside H.
-        h_new = jnp.where(has_ngb, newton, jnp.minimum(2.0 * h, h_max))
+        # Step 2: no neighbour j != i inside H: double h, but not past twice the
+        # table's reach (2 S / gamma_K): the table cannot see further, and the
+        # search-radius check (ratio > 1) has the call rebuilt or redone wider.
+        reach = jnp.maximum(h, 2.0 * s / gamma_k)
+        h_new = jnp.where(has_ngb, newton, jnp.minimum(jnp.minimum(2.0 * h, h_max), reach))
         # Step 5: convergence, oscillation between the bracket ends.
         conv = (has_ngb & pinned) | (jnp.abs(h_new - h) <= tol * h)
         osc = ((h_new == left_n) & (h == right_n)) | ((h == left_n) & (h_new == right_n))

@@ -22,7 +22,6 @@ constant for differentiation, as a fixed dt is.
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import Callable, NamedTuple
 
@@ -31,10 +30,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsph import cells, checks, density, force, hydro, kernels
+from jaxsph.compilation import release_compiled_programs, sized_jit
 from jaxsph.state import ErrorCode, Params, State
 
 #: How often a driver reallocates and redoes one call before giving up.
 MAX_REDO = 8
+#: Most the search margin grows in one reallocation (an h solve that outran its
+#: search radius by more grows it again on the next redo).
+MAX_MARGIN_GROWTH = 4.0
 #: Capacity head-room over the measured counts when an overflow is repaired.
 REDO_CAPACITY_FACTOR = 1.6
 #: Errors a reallocation can fix.
@@ -470,15 +473,26 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
     if previous is not None:
         margin = max(margin, previous.search_margin)
         kwargs.setdefault("chunk_pairs", previous.chunk_pairs)
-    if err & ErrorCode.H_EXCEEDS_SEARCH_RADIUS:
-        ratio = float(_host(diag.h_ratio))
+    # A call whose tables overflowed solved h on truncated neighbour sets: its h
+    # iterates (h_ratio, s_max) may be anything, up to 1e13, so only its capacities
+    # are repaired now; the redo measures h on complete tables. An h iterate can also
+    # overshoot on complete tables (a far first guess): no search radius beyond half
+    # the box, and a bounded margin growth per redo.
+    overflow = bool(err & (ErrorCode.CELL_OVERFLOW | ErrorCode.NEIGHBOUR_OVERFLOW))
+    half_box = 0.5 * float(np.min(np.asarray(params.box, float)[:params.dim]))
+    if diag is not None and not overflow:
+        # The failed call's largest search radius: whatever shapes the new grid
+        # takes, its coarsest cells must hold it (else the redo fails the same way).
+        s_min_grid = min(float(_host(diag.s_max)), half_box)
+    if err & ErrorCode.H_EXCEEDS_SEARCH_RADIUS and not overflow:
+        ratio = min(float(_host(diag.h_ratio)), MAX_MARGIN_GROWTH)
         if ratio > 1.0:    # the h solve outran its search radius even after a rebuild
             margin = max(margin * 1.25, margin * ratio * 1.05)
         else:              # the cells became smaller than a search radius
-            s_min_grid = float(_host(diag.s_max)) * 1.05
+            s_min_grid = min(float(_host(diag.s_max)) * 1.05, half_box)
     grid = cells.allocate(x, h, np.asarray(params.box, float), params.dim, params.kernel,
                           search_margin=margin, previous=previous,
-                          min_search_radius=s_min_grid, **kwargs)
+                          min_search_radius=s_min_grid, refine=not overflow, **kwargs)
     # After an overflow the counts are growing: leave more head-room than at the
     # first allocation, so that a long run recompiles a few times, not every chunk.
     factor = max(factor, REDO_CAPACITY_FACTOR)
@@ -602,12 +616,12 @@ def _drive(call: Callable, start: State, params: Params, grid):
     raise AssertionError("unreachable")  # pragma: no cover
 
 
-@functools.partial(jax.jit, static_argnames=("grid",))
+@sized_jit(static_argnames=("grid",))
 def _initialise_jit(state, params, grid):
     return initialise_fixed(state, params, grid)
 
 
-@functools.partial(jax.jit, static_argnames=("grid",))
+@sized_jit(static_argnames=("grid",))
 def _step_jit(state, params, dt, grid):
     return step_fixed(state, params, dt, grid)
 
@@ -777,7 +791,7 @@ def _choose_dt(state: State, dt):
     return jnp.where(jnp.isnan(dt), cfl, dt)
 
 
-@functools.partial(jax.jit, static_argnames=("n_steps", "grid"))
+@sized_jit(static_argnames=("n_steps", "grid"))
 def _evolve_jit(state, params, n_steps, dt, grid):
     return evolve_fixed(state, params, n_steps, dt, grid)
 
@@ -819,24 +833,37 @@ def evolve(state: State, params: Params, n_steps: int, dt=None,
     return new
 
 
-@functools.partial(jax.jit, static_argnames=("grid", "chunk_steps"))
-def _run_chunk(state, params, t_end, dt, max_steps, grid, chunk_steps):
-    """Up to ``min(chunk_steps, max_steps)`` steps, the last one clamped to t_end."""
+@sized_jit(static_argnames=("grid", "chunk_steps", "record"))
+def _run_chunk(state, params, t_end, dt, max_steps, grid, chunk_steps, record=()):
+    """Up to ``min(chunk_steps, max_steps)`` steps, the last one clamped to t_end.
+
+    With ``record`` (state field names), also every step's values of those fields,
+    its ``t`` and its step size ``step_dt``, stacked along a leading axis of length
+    ``chunk_steps`` (rows past the steps taken are zero).
+    """
     def cond(carry):
-        st, _, k = carry
+        st, _, k, _ = carry
         return (k < chunk_steps) & (k < max_steps) & (st.t < t_end)
 
     def body(carry):
-        st, dg, k = carry
+        st, dg, k, rec = carry
         want = _choose_dt(st, dt)
         left = t_end - st.t
         last = left <= want
         h = jnp.where(last, left, want)
         new, d = step_fixed(st, params, h, grid)
         new = new.replace(t=jnp.where(last, t_end, new.t))
-        return new, dg.merge(d), k + 1
+        row = {**{f: getattr(new, f) for f in record}, "t": new.t, "step_dt": h}
+        rec = {f: buf.at[k].set(row[f]) for f, buf in rec.items()}
+        return new, dg.merge(d), k + 1, rec
 
-    init = (state, StepDiag.zero(state.x.shape[0], grid.n_levels), jnp.asarray(0, jnp.int32))
+    rec = {}
+    if record:
+        rec = {f: jnp.zeros((chunk_steps,) + jnp.shape(getattr(state, f)),
+                            jnp.result_type(getattr(state, f))) for f in record}
+        rec["t"] = rec["step_dt"] = jnp.zeros((chunk_steps,), jnp.float64)
+    init = (state, StepDiag.zero(state.x.shape[0], grid.n_levels), jnp.asarray(0, jnp.int32),
+            rec)
     return jax.lax.while_loop(cond, body, init)
 
 
@@ -853,17 +880,21 @@ class RunInfo(NamedTuple):
         Capacities in use.
     redos : int
         Chunks redone so far after an overflow.
+    records : dict of ndarray, optional
+        With ``record``: the chunk's steps, ``records[field][j]`` after its j-th
+        step (also ``t`` and the step size ``step_dt``).
     """
 
     steps: int
     t: float
     grid: cells.CellGrid
     redos: int
+    records: dict | None = None
 
 
 def run(state: State, params: Params, t_end: float, callback: Callable | None = None, *,
         dt: float | None = None, max_steps: int | None = None, chunk_steps: int = 16,
-        grid: cells.CellGrid | None = None) -> State:
+        grid: cells.CellGrid | None = None, record: tuple[str, ...] = ()) -> State:
     """Run to ``t_end`` in jitted chunks of steps, repairing overflows (host driver).
 
     Each chunk is a `lax.while_loop` of up to ``chunk_steps`` steps; the step
@@ -890,13 +921,17 @@ def run(state: State, params: Params, t_end: float, callback: Callable | None = 
         Steps per jitted chunk (errors are read once per chunk).
     grid : cells.CellGrid, optional
         Initial capacities; measured when omitted.
+    record : tuple of str
+        State fields to record after every step and hand to the callback
+        (`RunInfo.records`), e.g. for a step-by-step comparison.
 
     Returns
     -------
     State
         State at ``t_end`` (or after ``max_steps``).
     """
-    return _run(state, params, t_end, callback, dt, max_steps, chunk_steps, grid)[0]
+    return _run(state, params, t_end, callback, dt, max_steps, chunk_steps, grid,
+                tuple(record))[0]
 
 
 def advance(state: State, params: Params, t_stop: float, max_steps: int | None = None,
@@ -929,7 +964,7 @@ def advance(state: State, params: Params, t_stop: float, max_steps: int | None =
                 kwargs.pop("chunk_steps", 16), kwargs.pop("grid", None), **kwargs)
 
 
-def _run(state, params, t_end, callback, dt, max_steps, chunk_steps, grid):
+def _run(state, params, t_end, callback, dt, max_steps, chunk_steps, grid, record=()):
     check_input(state, params, values=True)
     if not np.isfinite(float(_host(state.dt))):
         state = initialise(state, params, grid)
@@ -944,8 +979,8 @@ def _run(state, params, t_end, callback, dt, max_steps, chunk_steps, grid):
         if grid is None:
             grid = allocate(start, params)
         for tries in range(MAX_REDO + 1):
-            new, diag, k = _run_chunk(start, params, t_end_, dt_, left, grid,
-                                      int(chunk_steps))
+            new, diag, k, rec = _run_chunk(start, params, t_end_, dt_, left, grid,
+                                           int(chunk_steps), record)
             err = int(_host(diag.error))
             if not _repairable(err, diag, grid, params) or tries == MAX_REDO:
                 check_errors(new, diag, params)
@@ -954,13 +989,13 @@ def _run(state, params, t_end, callback, dt, max_steps, chunk_steps, grid):
             grid = allocate(start, params, previous=grid, diag=diag)
             # Each new capacity compiles a new chunk program: a long run that repairs
             # often would otherwise exhaust the process's memory mappings.
-            from jaxsph.simulate import release_compiled_programs
-
             release_compiled_programs()
         state = new
         steps += int(k)
         if callback is not None:
-            info = RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos)
+            records = {f: np.asarray(a)[:int(k)] for f, a in rec.items()} if record else None
+            info = RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
+                           records=records)
             if callback(state, info) is False:
                 break
     return state, steps

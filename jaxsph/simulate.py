@@ -32,47 +32,6 @@ class RunResult:
     snapshots: list
 
 
-#: Memory mappings a process may hold before `release_compiled_programs` frees the
-#: compiled oracle programs (Linux refuses new ones past vm.max_map_count, 65530 by
-#: default, and XLA's CPU compiler then fails with "Cannot allocate memory").
-MAX_MAPPINGS = 20000
-
-
-def mapping_count() -> int:
-    """Return the number of memory mappings of this process (0 where /proc is absent)."""
-    try:
-        with open("/proc/self/maps", "rb") as f:
-            return sum(1 for _ in f)
-    except OSError:
-        return 0
-
-
-def release_compiled_programs(force: bool = False) -> bool:
-    """Drop JAX's compiled programs when this process holds many memory mappings.
-
-    Every compiled XLA:CPU program keeps its machine code in several mappings; a
-    process that compiles hundreds of step-sized programs (``jaxsph validate
-    --all``, a test session) would otherwise run into the kernel's limit.
-
-    Parameters
-    ----------
-    force : bool
-        Release whatever the count.
-
-    Returns
-    -------
-    bool
-        True when the caches were cleared.
-    """
-    if not force and mapping_count() < MAX_MAPPINGS:
-        return False
-    import gc
-
-    import jax
-
-    jax.clear_caches()
-    gc.collect()
-    return True
 
 
 def _output_marks(t0, t_end, steps, snapshots):

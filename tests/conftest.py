@@ -8,10 +8,13 @@ import functools
 import os
 
 # Compilation dominates the oracle tests (small arrays, large programs): XLA's
-# backend optimisation level 0 compiles about 30 % faster; results stay within every
-# test's tolerance (they are the same equations, only less fused).
+# backend optimisation level 0 without the fusion emitters compiles a step about
+# 2x faster (sod_1d: 2.1 s against 5.2 s); results stay within every test's
+# tolerance (the same equations, less fused). Programs of 10^4 particles or more
+# still compile fully optimised (jaxsph.compilation.sized_jit).
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 "
-                      "--xla_llvm_disable_expensive_passes=true")
+                      "--xla_llvm_disable_expensive_passes=true "
+                      "--xla_cpu_use_fusion_emitters=false")
 
 import jax  # noqa: E402
 
@@ -27,13 +30,13 @@ if _CACHE:
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from jaxsph.simulate import release_compiled_programs  # noqa: E402
+from jaxsph.compilation import release_compiled_programs  # noqa: E402
 from jaxsph.state import KERNELS, Params, State  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
 def _bounded_mappings():
-    """Free compiled programs once a worker holds many mappings (see simulate.MAX_MAPPINGS).
+    """Free compiled programs once a worker holds many mappings (see compilation.MAX_MAPPINGS).
 
     A session compiles hundreds of step-sized programs; without this a worker dies
     with "LLVM compilation error: Cannot allocate memory" and a segfault.

@@ -140,6 +140,7 @@ def _build_mutant(tmp_path, name, relpath, old, new):
 _CI_MUTANTS = ("viscosity_sign", "periodic_pair_skipped")
 
 
+@pytest.mark.xdist_group("mutants")   # one worker: the C builds do not compete
 @pytest.mark.parametrize("name, relpath, old, new, phase, fields", [
     pytest.param(*m, id=m[0], marks=() if m[0] in _CI_MUTANTS else pytest.mark.slow)
     for m in MUTATIONS])

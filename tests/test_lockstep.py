@@ -40,8 +40,15 @@ def assert_agree(c_fields, oracle, what):
     assert worst <= RTOL_LOCKSTEP, f"{what}: dt differs by {worst:.3g}"
 
 
-@pytest.mark.parametrize("dim", [1, 2, 3], ids=lambda d: f"dim={d}")
-@pytest.mark.parametrize("kernel", ["cubic_spline", "wendland_c2"], ids=lambda k: f"kernel={k}")
+#: Every dimension with the cubic spline; Wendland C2 in 3D (where its support and
+#: normalisation differ most from 1D/2D), and in 1D/2D with `-m slow`.
+LOCKSTEP_CASES = [pytest.param(d, k, id=f"kernel={k}-dim={d}",
+                               marks=pytest.mark.slow if (k, d) in {("wendland_c2", 1),
+                                                                    ("wendland_c2", 2)} else ())
+                  for k in ("cubic_spline", "wendland_c2") for d in (1, 2, 3)]
+
+
+@pytest.mark.parametrize("dim, kernel", LOCKSTEP_CASES)
 def test_lockstep_one_step(dim, kernel):
     state, params = random_state(dim, SIZES[dim], kernel=kernel, seed=dim, h_spread=2.0)
     s0 = integrate.initialise(state, params)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxsph.simulate import release_compiled_programs
+from jaxsph.compilation import release_compiled_programs
 from jaxsph.validate import sedov as sedov_gates
 from jaxsph.validate import sod as sod_gates
 from jaxsph.validate.gates import Gate, load_thresholds
