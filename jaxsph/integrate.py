@@ -961,7 +961,27 @@ def advance(state: State, params: Params, t_stop: float, max_steps: int | None =
         Steps taken.
     """
     return _run(state, params, t_stop, kwargs.pop("callback", None), dt, max_steps,
-                kwargs.pop("chunk_steps", 16), kwargs.pop("grid", None), **kwargs)
+                kwargs.pop("chunk_steps", 16), kwargs.pop("grid", None), **kwargs)[:2]
+
+
+def advance_keeping_grid(state: State, params: Params, t_stop: float,
+                         max_steps: int | None = None, dt: float | None = None,
+                         grid: cells.CellGrid | None = None, chunk_steps: int = 16):
+    """`advance`, also returning the capacities it ended with (for a host loop of advances).
+
+    A loop of `advance` calls without a grid measures new capacities at every call,
+    and every new set compiles new programs; this one keeps them.
+
+    Returns
+    -------
+    state : State
+        Final state.
+    n_steps : int
+        Steps taken.
+    grid : cells.CellGrid
+        Capacities to pass to the next call.
+    """
+    return _run(state, params, t_stop, None, dt, max_steps, chunk_steps, grid)
 
 
 def _run(state, params, t_end, callback, dt, max_steps, chunk_steps, grid, record=()):
@@ -998,4 +1018,4 @@ def _run(state, params, t_end, callback, dt, max_steps, chunk_steps, grid, recor
                            records=records)
             if callback(state, info) is False:
                 break
-    return state, steps
+    return state, steps, grid

@@ -76,6 +76,7 @@ class _JaxStepper:
         self.integrate = integrate
         self.params = params
         self.state = integrate.initialise(state, params)
+        self.grid = None
 
     @property
     def t(self):
@@ -84,8 +85,11 @@ class _JaxStepper:
     def advance(self, t_stop, max_steps, dt):
         """Step until t_stop (or max_steps); return the number of steps taken."""
         before = self.state
-        self.state, n = self.integrate.advance(self.state, self.params, t_stop=t_stop,
-                                               max_steps=max_steps, dt=dt)
+        # Keep the capacities between calls: fresh ones every call would compile new
+        # programs at every progress update (and exhaust the process's memory mappings).
+        self.state, n, self.grid = self.integrate.advance_keeping_grid(
+            self.state, self.params, t_stop=t_stop, max_steps=max_steps, dt=dt,
+            grid=self.grid)
         del before
         return int(n)
 
