@@ -970,16 +970,8 @@ def advance_keeping_grid(state: State, params: Params, t_stop: float,
     """`advance`, also returning the capacities it ended with (for a host loop of advances).
 
     A loop of `advance` calls without a grid measures new capacities at every call,
-    and every new set compiles new programs; this one keeps them.
-
-    Returns
-    -------
-    state : State
-        Final state.
-    n_steps : int
-        Steps taken.
-    grid : cells.CellGrid
-        Capacities to pass to the next call.
+    and every new set compiles new programs; this one keeps them. Returns
+    ``(state, n_steps, grid)``: `advance`'s pair and the capacities for the next call.
     """
     return _run(state, params, t_stop, None, dt, max_steps, chunk_steps, grid)
 
