@@ -264,7 +264,8 @@ def derivatives(state: State, params: Params, grid: cells.CellGrid):
     If the h solve outran its search radius (``gamma_K h > S`` at some iterate),
     the tables are rebuilt once inside the call with search radii from the
     largest h it reached and the solve is redone from the same first guess, so
-    the iteration is the one a complete neighbour set gives.
+    the iteration is the one a complete neighbour set gives. Not after a
+    capacity overflow: that h solve saw truncated neighbour sets.
 
     Parameters
     ----------
@@ -291,7 +292,11 @@ def derivatives(state: State, params: Params, grid: cells.CellGrid):
         reached = density._unpermute(first[3].h_reached, first[0].order)
         return _tables_and_h(state, params, grid, jnp.maximum(state.h, reached))
 
-    again = first[3].h_ratio > 1.0
+    # An h solve on overflowed (truncated) tables may reach any h, up to 1e59 (seen on
+    # sedov_3d): a rebuild for it would measure garbage capacities. The driver
+    # repairs the overflow first and redoes the call.
+    complete = (first[0].error & (ErrorCode.CELL_OVERFLOW | ErrorCode.NEIGHBOUR_OVERFLOW)) == 0
+    again = (first[3].h_ratio > 1.0) & complete
     nb, pairs, h, info, s = jax.lax.cond(again, rebuild, lambda _: first, None)
     o = nb.order
     v, m, u = state.v[o], state.m[o], state.u[o]
@@ -738,7 +743,8 @@ def evolve_fixed(state: State, params: Params, n_steps: int, dt, grid: cells.Cel
 
     Two-level checkpointing: blocks of about sqrt(n) steps, each block and each
     step rematerialised in the backward pass, so the memory reverse mode keeps
-    grows like sqrt(n) states rather than n step internals.
+    grows like sqrt(n) states rather than n step internals. A step with a
+    capacity error is not taken (the state stays, the report records it).
 
     Parameters
     ----------
@@ -765,6 +771,11 @@ def evolve_fixed(state: State, params: Params, n_steps: int, dt, grid: cells.Cel
         st, dg = carry
         h = _choose_dt(st, dt)
         new, d = step_fixed(st, params, h, grid)
+        # A step whose tables failed is not taken: the run stays at the last good state
+        # and reports the failed step, not garbage stepped from it (the driver redoes
+        # the run with new capacities). Other errors step on, to be named at the end.
+        good = (d.error & CAPACITY_ERRORS) == 0
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(good, a, b), new, st)
         return (new, dg.merge(d)), None
 
     one = jax.checkpoint(one)
@@ -789,6 +800,22 @@ def _choose_dt(state: State, dt):
     if dt is None:
         return cfl
     return jnp.where(jnp.isnan(dt), cfl, dt)
+
+
+def _clamped_step(state: State, params: Params, t_end, dt, grid: cells.CellGrid):
+    """One step of ``dt`` (or the CFL step), shortened to end on ``t_end`` exactly.
+
+    Returns the new state, its `StepDiag` and the step size taken.
+    """
+    want = _choose_dt(state, dt)
+    left = t_end - state.t
+    last = left <= want
+    step = jnp.where(last, left, want)
+    new, diag = step_fixed(state, params, step, grid)
+    return new.replace(t=jnp.where(last, t_end, new.t)), diag, step
+
+
+_clamped_step_jit = sized_jit(_clamped_step, static_argnames=("grid",))
 
 
 @sized_jit(static_argnames=("n_steps", "grid"))
@@ -837,25 +864,28 @@ def evolve(state: State, params: Params, n_steps: int, dt=None,
 def _run_chunk(state, params, t_end, dt, max_steps, grid, chunk_steps, record=()):
     """Up to ``min(chunk_steps, max_steps)`` steps, the last one clamped to t_end.
 
+    The chunk stops at the first step whose error bits are set and returns the
+    state before it (``k`` counts the good steps); the diagnostics include the
+    failed step, so the driver can reallocate and go on from there. Stepping on
+    would feed a failed step's values (an h solved on truncated tables, up to
+    1e59) to the next steps and to the capacities measured from their reports.
+
     With ``record`` (state field names), also every step's values of those fields,
     its ``t`` and its step size ``step_dt``, stacked along a leading axis of length
-    ``chunk_steps`` (rows past the steps taken are zero).
+    ``chunk_steps`` (rows from ``k`` on are not steps taken).
     """
     def cond(carry):
-        st, _, k, _ = carry
-        return (k < chunk_steps) & (k < max_steps) & (st.t < t_end)
+        st, dg, k, _ = carry
+        return (k < chunk_steps) & (k < max_steps) & (st.t < t_end) & (dg.error == 0)
 
     def body(carry):
         st, dg, k, rec = carry
-        want = _choose_dt(st, dt)
-        left = t_end - st.t
-        last = left <= want
-        h = jnp.where(last, left, want)
-        new, d = step_fixed(st, params, h, grid)
-        new = new.replace(t=jnp.where(last, t_end, new.t))
-        row = {**{f: getattr(new, f) for f in record}, "t": new.t, "step_dt": h}
+        new, d, step = _clamped_step(st, params, t_end, dt, grid)
+        row = {**{f: getattr(new, f) for f in record}, "t": new.t, "step_dt": step}
         rec = {f: buf.at[k].set(row[f]) for f, buf in rec.items()}
-        return new, dg.merge(d), k + 1, rec
+        ok = d.error == 0
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, st)
+        return new, dg.merge(d), k + ok.astype(jnp.int32), rec
 
     rec = {}
     if record:
@@ -899,8 +929,9 @@ def run(state: State, params: Params, t_end: float, callback: Callable | None = 
 
     Each chunk is a `lax.while_loop` of up to ``chunk_steps`` steps; the step
     that would pass ``t_end`` is clamped to end on it exactly. After a chunk the
-    error bits are read: capacity overflows reallocate (`allocate`) and redo the
-    chunk from its saved start; unconverged h or non-finite values raise.
+    error bits are read. A chunk stops before its first failed step; a capacity
+    overflow then reallocates (`allocate`) and the run goes on from that state
+    (the failed step is redone); unconverged h or non-finite values raise.
     Not differentiable (use `evolve`).
 
     Parameters
@@ -982,29 +1013,32 @@ def _run(state, params, t_end, callback, dt, max_steps, chunk_steps, grid, recor
         state = initialise(state, params, grid)
     t_end = float(t_end)
     dt_ = jnp.asarray(jnp.nan if dt is None else dt, jnp.float64)
-    steps, redos = 0, 0
+    steps, redos, tries = 0, 0, 0
     limit = np.iinfo(np.int32).max if max_steps is None else int(max_steps)
     t_end_ = jnp.asarray(t_end, jnp.float64)
     while float(_host(state.t)) < t_end and steps < limit:
-        start = state
         left = jnp.asarray(limit - steps, jnp.int32)
         if grid is None:
-            grid = allocate(start, params)
-        for tries in range(MAX_REDO + 1):
-            new, diag, k, rec = _run_chunk(start, params, t_end_, dt_, left, grid,
-                                           int(chunk_steps), record)
-            err = int(_host(diag.error))
-            if not _repairable(err, diag, grid, params) or tries == MAX_REDO:
-                check_errors(new, diag, params)
-                break
+            grid = allocate(state, params)
+        new, diag, k, rec = _run_chunk(state, params, t_end_, dt_, left, grid,
+                                       int(chunk_steps), record)
+        k = int(k)
+        err = int(_host(diag.error))
+        if err:      # the chunk stopped before its failed step: repair, go on from there
+            tries = 1 if k else tries + 1
+            if not _repairable(err, diag, grid, params) or tries > MAX_REDO:
+                failed = _clamped_step_jit(new, params, t_end_, dt_, grid)[0]
+                check_errors(failed, diag, params)
             redos += 1
-            grid = allocate(start, params, previous=grid, diag=diag)
+            grid = allocate(new, params, previous=grid, diag=diag)
             # Each new capacity compiles a new chunk program: a long run that repairs
             # often would otherwise exhaust the process's memory mappings.
             release_compiled_programs()
+        else:
+            tries = 0
         state = new
-        steps += int(k)
-        if callback is not None:
+        steps += k
+        if callback is not None and k:
             records = {f: np.asarray(a)[:int(k)] for f, a in rec.items()} if record else None
             info = RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
                            records=records)

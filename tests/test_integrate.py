@@ -176,6 +176,51 @@ def test_run_redoes_after_overflow():
     np.testing.assert_allclose(out.u, ref.u, rtol=1e-13)
 
 
+def _hot_spot_1d():
+    """1D lattice with a hot centre: h grows there until a search radius outgrows a cell."""
+    state, params = lattice_state(200, 1, u=1e-4)
+    u = np.asarray(state.u).copy()
+    u[98:102] = 50.0
+    state = integrate.initialise(state.replace(u=jnp.asarray(u)), params)
+    return state, params, integrate.allocate(state, params)
+
+
+def test_run_goes_on_from_the_step_before_a_failure():
+    state, params, grid = _hot_spot_1d()
+    runs = {}
+    for chunk in (64, 1):
+        infos = []
+        out = integrate.run(state, params, 1.0, max_steps=40, chunk_steps=chunk, grid=grid,
+                            callback=lambda s, info, infos=infos: infos.append(info))
+        runs[chunk] = out, infos
+    out, infos = runs[64]
+    # The first 64-step chunk stopped before a failed step, mid-chunk, and the run went
+    # on from there after the reallocation.
+    assert infos[0].redos == 1 and 0 < infos[0].steps < 40
+    assert infos[-1].steps == 40 and infos[-1].grid != grid
+    # Every step is taken once, on the same grid, whatever the chunking: bitwise equal.
+    one, one_infos = runs[1]
+    assert one_infos[-1].steps == 40 and one_infos[-1].redos == infos[-1].redos
+    for name in ("x", "v", "u", "h", "rho", "t"):
+        np.testing.assert_array_equal(np.asarray(getattr(out, name)),
+                                      np.asarray(getattr(one, name)))
+
+
+def test_no_in_step_rebuild_on_overflowed_tables():
+    state, params, grid = _stirred(2, seed=15)
+    small = grid.with_capacities(max_neighbours=4)
+    new, diag = jax.jit(integrate.step_fixed, static_argnames="grid")(
+        state, params, state.dt, small)
+    # The h solve on truncated tables outran its search radius (which would have
+    # rebuilt the tables for that h), but an overflowed call does not rebuild: its
+    # report measures the tables of the guess h, which the repair can trust.
+    assert int(diag.error) & ErrorCode.NEIGHBOUR_OVERFLOW
+    assert float(diag.h_ratio) > 1.0
+    assert int(diag.rebuilds) == 0
+    s_guess = float(jnp.max(state.h)) * kernels.kernel_gamma(2, params.kernel) * 1.8
+    assert float(diag.s_max) <= 1.1 * s_guess
+
+
 def test_errors_are_flagged_under_jit():
     state, params, grid = _stirred(2, n_part=120, seed=14)
     small = grid.with_capacities(max_neighbours=4)
