@@ -3,12 +3,15 @@
 Two policies, both about XLA:CPU compilation, which dominates short runs and
 the test suite:
 
-- `sized_jit`: programs for many particles always compile with XLA's full
-  backend optimisation, whatever ``XLA_FLAGS`` say. The test suite lowers the
-  optimisation level to compile its hundreds of small programs about twice as
-  fast; at 10^4 particles and more a step's run time outweighs its compile
+- `sized_jit`: the compile options follow the particle count. Programs for
+  10^4 particles or more always compile with XLA's full backend optimisation,
+  whatever ``XLA_FLAGS`` say: there a step's run time outweighs its compile
   time (3D Sod, 18,432 particles: 7.2 s a step at level 0, 1.35 s at level 3,
-  for 2 s more compile).
+  for 2 s more compile). On CPU, programs for fewer than 2,000 particles (the
+  1D cases) compile fast (`FAST_COMPILE`: level 0, no fusion emitters), about
+  twice as fast as with the defaults, and their steps take milliseconds either
+  way. Between the two, ``XLA_FLAGS`` decide (the test suite sets the fast
+  options for all of its programs).
 - `release_compiled_programs`: every compiled program keeps its machine code in
   several memory mappings, and Linux refuses new ones past ``vm.max_map_count``
   (65,530 by default; XLA then fails with "LLVM compilation error: Cannot
@@ -30,13 +33,23 @@ FULL_OPTIMISATION_PARTICLES = 10_000
 FULL_OPTIMISATION = {"xla_backend_optimization_level": 3,
                      "xla_llvm_disable_expensive_passes": False}
 
+#: On CPU, programs for fewer particles than this compile with `FAST_COMPILE`.
+FAST_COMPILE_PARTICLES = 2_000
+#: XLA debug options that halve the compile time of a small CPU program.
+FAST_COMPILE = {"xla_backend_optimization_level": 0,
+                "xla_llvm_disable_expensive_passes": True,
+                "xla_cpu_use_fusion_emitters": False}
+
 #: Memory mappings a process may hold before `release_compiled_programs` frees the
 #: compiled programs.
 MAX_MAPPINGS = 20000
 
 
 def sized_jit(fun=None, *, static_argnames=(), n_of=None):
-    """`jax.jit` with full backend optimisation for programs of many particles.
+    """`jax.jit` whose compile options follow the particle count of the call.
+
+    ``FULL_OPTIMISATION`` from `FULL_OPTIMISATION_PARTICLES` on; on CPU,
+    `FAST_COMPILE` below `FAST_COMPILE_PARTICLES`; ``XLA_FLAGS`` between.
 
     Parameters
     ----------
@@ -56,6 +69,7 @@ def sized_jit(fun=None, *, static_argnames=(), n_of=None):
     """
     if fun is None:
         return functools.partial(sized_jit, static_argnames=static_argnames, n_of=n_of)
+    tiny = jax.jit(fun, static_argnames=static_argnames, compiler_options=FAST_COMPILE)
     small = jax.jit(fun, static_argnames=static_argnames)
     large = jax.jit(fun, static_argnames=static_argnames, compiler_options=FULL_OPTIMISATION)
 
@@ -67,8 +81,12 @@ def sized_jit(fun=None, *, static_argnames=(), n_of=None):
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
-        big = count(*args) >= FULL_OPTIMISATION_PARTICLES
-        return (large if big else small)(*args, **kwargs)
+        n = count(*args)
+        if n >= FULL_OPTIMISATION_PARTICLES:
+            return large(*args, **kwargs)
+        if n < FAST_COMPILE_PARTICLES and jax.default_backend() == "cpu":
+            return tiny(*args, **kwargs)
+        return small(*args, **kwargs)
 
     return call
 
