@@ -81,6 +81,8 @@ def sized_jit(fun=None, *, static_argnames=(), n_of=None):
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
+        if any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args)):
+            return small(*args, **kwargs)    # inside a trace: the outer jit compiles
         n = count(*args)
         if n >= FULL_OPTIMISATION_PARTICLES:
             return large(*args, **kwargs)

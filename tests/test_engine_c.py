@@ -25,16 +25,26 @@ BUILD_TIMEOUT = 900
 CTEST_TIMEOUT = 900
 
 
+# One worker runs the whole module: two workers' fixtures configuring the same build
+# directory at once made CMake fail.
+pytestmark = pytest.mark.xdist_group("engine_c")
+
+
+def _run_build(cmd):
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=BUILD_TIMEOUT)
+    if out.returncode != 0:
+        pytest.fail(f"{' '.join(cmd)} exited {out.returncode}:\n{out.stdout[-2000:]}"
+                    f"\n{out.stderr[-3000:]}")
+
+
 @pytest.fixture(scope="module")
 def built():
     """Configure and build reference_c; point the binding at the new library."""
     cmake = shutil.which("cmake")
     assert cmake is not None, "cmake is required to build the C engine (apt-get install cmake)"
-    subprocess.run([cmake, "-S", str(REPO / "reference_c"), "-B", str(BUILD),
-                    "-DCMAKE_BUILD_TYPE=Release"], check=True, capture_output=True,
-                   timeout=BUILD_TIMEOUT)
-    subprocess.run([cmake, "--build", str(BUILD), "-j2"], check=True, capture_output=True,
-                   timeout=BUILD_TIMEOUT)
+    _run_build([cmake, "-S", str(REPO / "reference_c"), "-B", str(BUILD),
+                "-DCMAKE_BUILD_TYPE=Release"])
+    _run_build([cmake, "--build", str(BUILD), "-j2"])
     lib = BUILD / "librefsph.so"
     assert lib.is_file()
     old = os.environ.get("JAXSPH_REFSPH_LIB")

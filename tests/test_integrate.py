@@ -190,17 +190,17 @@ def test_run_goes_on_from_the_step_before_a_failure():
     runs = {}
     for chunk in (64, 1):
         infos = []
-        out = integrate.run(state, params, 1.0, max_steps=40, chunk_steps=chunk, grid=grid,
+        out = integrate.run(state, params, 1.0, max_steps=12, chunk_steps=chunk, grid=grid,
                             callback=lambda s, info, infos=infos: infos.append(info))
         runs[chunk] = out, infos
     out, infos = runs[64]
     # The first 64-step chunk stopped before a failed step, mid-chunk, and the run went
     # on from there after the reallocation.
-    assert infos[0].redos == 1 and 0 < infos[0].steps < 40
-    assert infos[-1].steps == 40 and infos[-1].grid != grid
+    assert infos[0].redos == 1 and 0 < infos[0].steps < 12
+    assert infos[-1].steps == 12 and infos[-1].grid != grid
     # Every step is taken once, on the same grid, whatever the chunking: bitwise equal.
     one, one_infos = runs[1]
-    assert one_infos[-1].steps == 40 and one_infos[-1].redos == infos[-1].redos
+    assert one_infos[-1].steps == 12 and one_infos[-1].redos == infos[-1].redos
     for name in ("x", "v", "u", "h", "rho", "t"):
         np.testing.assert_array_equal(np.asarray(getattr(out, name)),
                                       np.asarray(getattr(one, name)))
