@@ -85,6 +85,18 @@ def _timed(fn, args):
     return out, min(times)
 
 
+#: A gradient whose XLA buffers exceed this fraction of the machine's memory is not run.
+MEMORY_FRACTION = 0.8
+
+
+def _memory_bytes() -> int | None:
+    try:
+        with open("/proc/meminfo") as f:
+            return int(f.readline().split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def _xla_bytes(compiled) -> int | None:
     try:
         m = compiled.memory_analysis()
@@ -126,6 +138,15 @@ def _one(dim: int, n: int, steps: int, factor: float) -> dict:
     t0 = time.perf_counter()
     grad = grad_fn.lower(*args).compile()
     t_compile_grad = time.perf_counter() - t0
+    need, have = _xla_bytes(grad), _memory_bytes()
+    if need and have and need > MEMORY_FRACTION * have:
+        # Measured forward; the gradient's own buffers cannot fit: report, do not run.
+        return dict(dim=dim, n=n, N=int(state.n), steps=steps, t_fwd=t_fwd,
+                    rss_fwd_mib=rss_fwd, xla_fwd_mib=(_xla_bytes(fwd) or 0) / 2**20,
+                    xla_grad_mib=need / 2**20, t_compile_fwd=t_compile_fwd,
+                    t_compile_grad=t_compile_grad,
+                    skipped=f"gradient needs {need / 2**30:.1f} GiB of XLA buffers, "
+                            f"machine has {have / 2**30:.1f} GiB")
     (g, (err_g, _, _)), t_grad = _timed(grad, args)
     rss_grad = _rss_mib()
     finite = all(bool(jnp.all(jnp.isfinite(a))) for a in g)
@@ -174,6 +195,12 @@ def markdown(rows) -> str:
             "| compile fwd / grad s |\n|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
+        if "skipped" in r and "t_fwd" in r:
+            lines.append(f"| {r['dim']}D | {r['N']} | {r['steps']} | {r['t_fwd']:.3g} | "
+                         f"not run: {r['skipped']} | | {r['rss_fwd_mib']:.0f} | | "
+                         f"{r['xla_fwd_mib']:.0f} / {r['xla_grad_mib']:.0f} | "
+                         f"{r['t_compile_fwd']:.0f} / {r['t_compile_grad']:.0f} |")
+            continue
         if "skipped" in r:
             lines.append(f"| {r['dim']}D | {r['N']} | {r['steps']} | skipped: {r['skipped']} "
                          "| | | | | | |")
@@ -197,6 +224,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, nargs="+", default=list(STEPS))
     ap.add_argument("--budget", type=float, default=240.0,
                     help="skip a configuration estimated to take longer (s)")
+    ap.add_argument("--sizes", type=int, nargs="+",
+                    help="lattice points per axis to run (default: all of SIZES for the dim)")
     ap.add_argument("--json", help="write the rows to this file")
     ap.add_argument("--markdown", action="store_true", help="print the RESULTS.md table")
     ap.add_argument("--child", type=int, nargs=3, help=argparse.SUPPRESS)
@@ -211,7 +240,7 @@ def main(argv=None) -> int:
     rows, t_start = [], time.perf_counter()
     for dim in args.dims:
         per_step = {}                  # N -> forward seconds per step, measured
-        for n in SIZES[dim]:
+        for n in [m for m in SIZES[dim] if not args.sizes or m in args.sizes]:
             n_part = n ** dim
             for steps in sorted(args.steps):
                 known = [(big_n, t) for big_n, t in per_step.items()]
@@ -230,6 +259,7 @@ def main(argv=None) -> int:
                 rows.append(row)
                 if "t_fwd" in row:
                     per_step[n_part] = max(per_step.get(n_part, 0.0), row["t_fwd"] / steps)
+                if "t_grad" in row:
                     print(f"{dim}D N={row['N']} steps={steps}: forward {row['t_fwd']:.3g} s, "
                           f"gradient {row['t_grad']:.3g} s (x{row['ratio']:.2f}), peak RSS "
                           f"{row['rss_fwd_mib']:.0f} / {row['rss_grad_mib']:.0f} MiB "
