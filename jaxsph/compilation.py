@@ -65,7 +65,7 @@ def sized_jit(fun=None, *, static_argnames=(), n_of=None):
     Returns
     -------
     callable
-        Dispatches each call to one of two jitted versions of ``fun``.
+        Dispatches each call to one of three jitted versions of ``fun``.
     """
     if fun is None:
         return functools.partial(sized_jit, static_argnames=static_argnames, n_of=n_of)

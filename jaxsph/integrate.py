@@ -40,9 +40,10 @@ MAX_REDO = 8
 MAX_MARGIN_GROWTH = 4.0
 #: Capacity head-room over the measured counts when an overflow is repaired.
 REDO_CAPACITY_FACTOR = 1.6
+#: Errors after which a call's tables were truncated (its h solve cannot be trusted).
+OVERFLOW_ERRORS = ErrorCode.CELL_OVERFLOW | ErrorCode.NEIGHBOUR_OVERFLOW
 #: Errors a reallocation can fix.
-CAPACITY_ERRORS = ErrorCode.CELL_OVERFLOW | ErrorCode.NEIGHBOUR_OVERFLOW | \
-    ErrorCode.H_EXCEEDS_SEARCH_RADIUS
+CAPACITY_ERRORS = OVERFLOW_ERRORS | ErrorCode.H_EXCEEDS_SEARCH_RADIUS
 
 
 class Half(NamedTuple):
@@ -295,7 +296,7 @@ def derivatives(state: State, params: Params, grid: cells.CellGrid):
     # An h solve on overflowed (truncated) tables may reach any h, up to 1e59 (seen on
     # sedov_3d): a rebuild for it would measure garbage capacities. The driver
     # repairs the overflow first and redoes the call.
-    complete = (first[0].error & (ErrorCode.CELL_OVERFLOW | ErrorCode.NEIGHBOUR_OVERFLOW)) == 0
+    complete = (first[0].error & OVERFLOW_ERRORS) == 0
     again = (first[3].h_ratio > 1.0) & complete
     nb, pairs, h, info, s = jax.lax.cond(again, rebuild, lambda _: first, None)
     o = nb.order
@@ -479,11 +480,11 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
         margin = max(margin, previous.search_margin)
         kwargs.setdefault("chunk_pairs", previous.chunk_pairs)
     # A call whose tables overflowed solved h on truncated neighbour sets: its h
-    # iterates (h_ratio, s_max) may be anything, up to 1e13, so only its capacities
+    # iterates (h_ratio, s_max) may be anything (1e59 was seen), so only its capacities
     # are repaired now; the redo measures h on complete tables. An h iterate can also
     # overshoot on complete tables (a far first guess): no search radius beyond half
     # the box, and a bounded margin growth per redo.
-    overflow = bool(err & (ErrorCode.CELL_OVERFLOW | ErrorCode.NEIGHBOUR_OVERFLOW))
+    overflow = bool(err & OVERFLOW_ERRORS)
     half_box = 0.5 * float(np.min(np.asarray(params.box, float)[:params.dim]))
     if diag is not None and not overflow:
         # The failed call's largest search radius: whatever shapes the new grid
@@ -592,7 +593,7 @@ def _repairable(err: int, diag: StepDiag, grid: cells.CellGrid, params: Params) 
     """
     if not err & CAPACITY_ERRORS:
         return False
-    if err & (ErrorCode.CELL_OVERFLOW | ErrorCode.NEIGHBOUR_OVERFLOW):
+    if err & OVERFLOW_ERRORS:
         return True
     if float(_host(diag.h_ratio)) > 1.0:
         return True
@@ -775,7 +776,7 @@ def evolve_fixed(state: State, params: Params, n_steps: int, dt, grid: cells.Cel
         # and reports the failed step, not garbage stepped from it (the driver redoes
         # the run with new capacities). Other errors step on, to be named at the end.
         good = (d.error & CAPACITY_ERRORS) == 0
-        new = jax.tree_util.tree_map(lambda a, b: jnp.where(good, a, b), new, st)
+        new = _taken_if(good, new, st)
         return (new, dg.merge(d)), None
 
     one = jax.checkpoint(one)
@@ -800,6 +801,11 @@ def _choose_dt(state: State, dt):
     if dt is None:
         return cfl
     return jnp.where(jnp.isnan(dt), cfl, dt)
+
+
+def _taken_if(ok, new: State, old: State) -> State:
+    """Return ``new`` where the step succeeded (``ok``), else ``old`` (not taken)."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)
 
 
 def _clamped_step(state: State, params: Params, t_end, dt, grid: cells.CellGrid):
@@ -884,7 +890,7 @@ def _run_chunk(state, params, t_end, dt, max_steps, grid, chunk_steps, record=()
         row = {**{f: getattr(new, f) for f in record}, "t": new.t, "step_dt": step}
         rec = {f: buf.at[k].set(row[f]) for f, buf in rec.items()}
         ok = d.error == 0
-        new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, st)
+        new = _taken_if(ok, new, st)
         return new, dg.merge(d), k + ok.astype(jnp.int32), rec
 
     rec = {}
@@ -909,7 +915,7 @@ class RunInfo(NamedTuple):
     grid : cells.CellGrid
         Capacities in use.
     redos : int
-        Chunks redone so far after an overflow.
+        Reallocations so far after a failed step (each failed step is redone).
     records : dict of ndarray, optional
         With ``record``: the chunk's steps, ``records[field][j]`` after its j-th
         step (also ``t`` and the step size ``step_dt``).

@@ -84,13 +84,11 @@ class _JaxStepper:
 
     def advance(self, t_stop, max_steps, dt):
         """Step until t_stop (or max_steps); return the number of steps taken."""
-        before = self.state
         # Keep the capacities between calls: fresh ones every call would compile new
         # programs at every progress update (and exhaust the process's memory mappings).
         self.state, n, self.grid = self.integrate.advance_keeping_grid(
             self.state, self.params, t_stop=t_stop, max_steps=max_steps, dt=dt,
             grid=self.grid)
-        del before
         return int(n)
 
     def fields(self):
