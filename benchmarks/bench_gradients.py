@@ -17,7 +17,7 @@ the timed runs' error bits are checked.
 
 Each configuration runs in its own subprocess, so ``ru_maxrss`` is its own peak:
 first the forward program (compiled, then timed: best of 3 when a call takes
-under 2 s, else one call), then the gradient program; the peak RSS is read
+under 10 s, else one call), then the gradient program; the peak RSS is read
 after each, so the gradient's figure is the process peak (>= the forward one).
 XLA's own buffer requirement of each compiled program (arguments + outputs +
 temporaries, `Compiled.memory_analysis`) is reported beside it.
@@ -71,6 +71,11 @@ def _state(dim: int, n: int):
     return state, Params(dim=dim)
 
 
+#: A call faster than this is repeated (best of 3): runs of a few seconds vary by
+#: 10-20 % on the shared 2-core VM.
+REPEAT_BELOW_S = 10.0
+
+
 def _timed(fn, args):
     import jax
 
@@ -80,7 +85,7 @@ def _timed(fn, args):
         out = fn(*args)
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
-        if times[-1] > 2.0:
+        if times[-1] > REPEAT_BELOW_S:
             break
     return out, min(times)
 

@@ -57,6 +57,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.ad_checkpoint import checkpoint_name
 
 from jaxsph import kernels
 from jaxsph.compilation import sized_jit
@@ -72,6 +73,9 @@ SEARCH_MARGIN = 1.05
 GRID_MARGIN = 1.1
 #: Capacity head-room over the measured occupancies and neighbour counts.
 CAPACITY_FACTOR = 1.25
+#: `jax.ad_checkpoint.checkpoint_name` of the tables `build` returns (order,
+#: groups, index, error): what a rematerialised step keeps of its neighbour search.
+TABLES_NAME = "neighbour_tables"
 #: Target number of candidate pairs per chunk of home cells in the build.
 CHUNK_PAIRS = 1 << 22
 #: Most grid levels (a factor 2^(MAX_LEVELS-1) between the finest and coarsest cell).
@@ -274,8 +278,9 @@ def minimum_image(dx, box, dim: int):
 
     Parameters
     ----------
-    dx : array, shape (..., 3)
-        Separations ``x_i - x_j`` of positions in ``[0, L)``.
+    dx : array, shape (..., c)
+        Separations ``x_i - x_j`` of positions in ``[0, L)``: all 3 components
+        or the first c >= dim.
     box : array, shape (3,)
         Box sides.
     dim : int
@@ -283,12 +288,12 @@ def minimum_image(dx, box, dim: int):
 
     Returns
     -------
-    array, shape (..., 3)
+    array, shape (..., c)
         ``dx - L round(dx / L)`` per active axis.
     """
     box = jnp.asarray(box, dtype=dx.dtype)
     comps = []
-    for k in range(3):
+    for k in range(dx.shape[-1]):
         d = dx[..., k]
         if k < dim:
             d = d - box[k] * jnp.round(d / box[k])
@@ -601,8 +606,12 @@ def build(x, s, box, grid: CellGrid, dim: int) -> Neighbours:
                     jnp.any(level_count > rows_caps), ErrorCode.CELL_OVERFLOW, 0)
     err = err | jnp.where(jnp.any(max_count > k_caps), ErrorCode.NEIGHBOUR_OVERFLOW, 0)
     err = err | jnp.where(jnp.max(ss) > sides[-1], ErrorCode.H_EXCEEDS_SEARCH_RADIUS, 0)
-    return Neighbours(order=order, groups=tuple(groups), index=index.astype(jnp.int32),
-                      error=jnp.asarray(err, jnp.int32), level_count=level_count,
+    # Named for checkpoint policies (`gradients.step_policy` keeps these integers).
+    order, groups, index, err = checkpoint_name(
+        (order, tuple(groups), index.astype(jnp.int32), jnp.asarray(err, jnp.int32)),
+        TABLES_NAME)
+    return Neighbours(order=order, groups=groups, index=index,
+                      error=err, level_count=level_count,
                       max_home=max_home.astype(jnp.int32), max_cum=max_cum.astype(jnp.int32),
                       max_count=max_count)
 

@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.ad_checkpoint import checkpoint_name
 
 from jaxsph import cells, hydro, iact, kernels
 from jaxsph.state import ErrorCode, Params, State
@@ -42,8 +43,9 @@ class PairGeometry(NamedTuple):
         ``nbr < N``.
     other : array of bool, shape (R, K)
         ``valid`` and ``j != i``.
-    dx : array, shape (R, K, 3)
-        ``x_i - x_j`` (minimum image); arbitrary in empty slots.
+    dx : array, shape (R, K, dim)
+        ``x_i - x_j`` (minimum image) on the active axes (`iact`: the
+        others are 0); arbitrary in empty slots.
     r, inv_r : array, shape (R, K)
         Distance and inverse distance (0 at r = 0).
     """
@@ -58,19 +60,43 @@ class PairGeometry(NamedTuple):
     inv_r: jax.Array
 
 
+class PairRows(NamedTuple):
+    """A level whose pair geometry is not held (`row_chunks` > 1): its table only.
+
+    `rowwise` computes the geometry (`PairGeometry`) chunk by chunk of rows.
+
+    Attributes
+    ----------
+    rows : array of int32, shape (R,)
+        As `PairGeometry.rows`.
+    nbr : array of int32, shape (R, K)
+        As `PairGeometry.nbr`.
+    """
+
+    rows: jax.Array
+    nbr: jax.Array
+
+
 class Pairs(NamedTuple):
     """Pair geometry of every level plus the map back to particles.
 
     Attributes
     ----------
-    groups : tuple of PairGeometry
-        One per grid level.
+    groups : tuple of PairGeometry or PairRows
+        One per grid level: the geometry, or for a level of more than
+        `ROW_CHUNK_PAIRS` pairs only its table (`rowwise` then works in chunks).
     index : array of int32, shape (N,)
         Row of sorted particle p in the concatenated groups (`cells.assemble`).
+    x : array, shape (N, dim)
+        Positions (sorted order, active axes), for the geometry of `PairRows`.
+    box : array, shape (3,)
+        Box sides.
     """
 
     groups: tuple
     index: jax.Array
+    x: jax.Array
+    box: jax.Array
 
 
 def pad_row(a, value=0.0):
@@ -84,8 +110,36 @@ def gather(a, idx, value=0.0):
     return pad_row(a, value)[idx]
 
 
+def geometry(x, rows, nbr, box) -> PairGeometry:
+    """Separations and distances of the table entries ``nbr`` of ``rows``.
+
+    Parameters
+    ----------
+    x : array, shape (N, dim)
+        Positions (sorted order) on the active axes (`iact`).
+    rows : array of int32, shape (R,)
+        Row particles (sentinel N on padding rows).
+    nbr : array of int32, shape (R, K)
+        Neighbour indices (sentinel N).
+    box : array, shape (3,)
+        Box sides.
+
+    Returns
+    -------
+    PairGeometry
+        Differentiable in ``x``.
+    """
+    n = x.shape[0]
+    valid = nbr < n
+    other = valid & (nbr != rows[:, None])
+    dx = cells.minimum_image(gather(x, rows)[:, None, :] - gather(x, nbr), box, x.shape[1])
+    r, inv_r = iact.safe_norm(dx)
+    return PairGeometry(rows=rows, row_ok=rows < n, nbr=nbr, valid=valid, other=other, dx=dx,
+                        r=r, inv_r=inv_r)
+
+
 def pair_geometry(x, nb: cells.Neighbours, box, dim: int) -> Pairs:
-    """Separations and distances of every table entry.
+    """Separations and distances of every table entry (of small levels; see `Pairs`).
 
     Parameters
     ----------
@@ -103,16 +157,11 @@ def pair_geometry(x, nb: cells.Neighbours, box, dim: int) -> Pairs:
     Pairs
         Differentiable in ``x``.
     """
-    n = x.shape[0]
-    groups = []
-    for g in nb.groups:
-        valid = g.nbr < n
-        other = valid & (g.nbr != g.rows[:, None])
-        dx = cells.minimum_image(gather(x, g.rows)[:, None, :] - gather(x, g.nbr), box, dim)
-        r, inv_r = iact.safe_norm(dx)
-        groups.append(PairGeometry(rows=g.rows, row_ok=g.rows < n, nbr=g.nbr, valid=valid,
-                                   other=other, dx=dx, r=r, inv_r=inv_r))
-    return Pairs(groups=tuple(groups), index=nb.index)
+    x = x[:, :dim]
+    box = jnp.asarray(box, x.dtype)
+    groups = tuple(geometry(x, g.rows, g.nbr, box) if row_chunks(*g.nbr.shape) == 1
+                   else PairRows(rows=g.rows, nbr=g.nbr) for g in nb.groups)
+    return Pairs(groups=groups, index=nb.index, x=x, box=box)
 
 
 def brute_pairs(x, box, dim: int) -> Pairs:
@@ -120,17 +169,62 @@ def brute_pairs(x, box, dim: int) -> Pairs:
     n = x.shape[0]
     nbr = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32), (n, n))
     rows = jnp.arange(n, dtype=jnp.int32)
-    dx = cells.minimum_image(x[:, None, :] - x[None, :, :], box, dim)
-    r, inv_r = iact.safe_norm(dx)
-    geom = PairGeometry(rows=rows, row_ok=jnp.ones(n, bool), nbr=nbr,
-                        valid=jnp.ones((n, n), bool), other=~jnp.eye(n, dtype=bool),
-                        dx=dx, r=r, inv_r=inv_r)
-    return Pairs(groups=(geom,), index=rows)
+    x = x[:, :dim]
+    box = jnp.asarray(box, x.dtype)
+    return Pairs(groups=(geometry(x, rows, nbr, box),), index=rows, x=x, box=box)
+
+
+#: A level whose table holds more pairs (rows x K) than this applies the pair
+#: terms in row chunks of at most this many pairs (`rowwise`).
+ROW_CHUNK_PAIRS = 1 << 21
+
+
+def row_chunks(n_rows: int, k: int) -> int:
+    """Return how many row chunks `rowwise` splits an (n_rows, k) table into (static).
+
+    The fewest chunks of at most `ROW_CHUNK_PAIRS` pairs each; 1 for a table of
+    at most that size.
+    """
+    return max(1, -(-n_rows * k // ROW_CHUNK_PAIRS))
+
+
+def _apply_rows(g, fn, pairs: Pairs):
+    """``fn(g)`` for a `PairGeometry`; for `PairRows`, in row chunks under ``jax.checkpoint``.
+
+    Rows are independent (each sums over its own neighbours), so the chunks
+    give the same values as one call. Each chunk computes its own geometry, so
+    no (R, K) float array of the level is ever held whole; in reverse mode each
+    chunk is rematerialised, and the backward pass holds one chunk's pair terms
+    (about 210 (rows, K) float arrays in a step), at the price of one more
+    evaluation of the pair terms. Without derivatives the checkpoint is inert.
+    The last chunk is filled with inert padding rows (sentinel N), whose
+    results are dropped.
+    """
+    if isinstance(g, PairGeometry):
+        return fn(g)
+    n_rows, k = g.nbr.shape
+    chunks = row_chunks(n_rows, k)
+    size = -(-n_rows // chunks)
+    n = pairs.x.shape[0]
+    rows = jnp.pad(g.rows, (0, chunks * size - n_rows), constant_values=n)
+    nbr = jnp.pad(g.nbr, [(0, chunks * size - n_rows), (0, 0)], constant_values=n)
+
+    def chunk(c):
+        return fn(geometry(pairs.x, c[0], c[1], pairs.box))
+
+    out = jax.lax.map(jax.checkpoint(chunk, prevent_cse=False),
+                      (rows.reshape(chunks, size), nbr.reshape(chunks, size, k)))
+    return jax.tree_util.tree_map(lambda a: a.reshape((chunks * size,) + a.shape[2:])[:n_rows],
+                                  out)
 
 
 def rowwise(pairs: Pairs, fn):
-    """Apply ``fn(group) -> pytree of (R, ...) arrays`` per level; assemble per particle."""
-    outs = [fn(g) for g in pairs.groups]
+    """Apply ``fn(group) -> pytree of (R, ...) arrays`` per level; assemble per particle.
+
+    ``fn`` must treat rows independently: a large level is applied in row
+    chunks (`row_chunks`, `ROW_CHUNK_PAIRS`).
+    """
+    outs = [_apply_rows(g, fn, pairs) for g in pairs.groups]
     return jax.tree_util.tree_map(lambda *parts: cells.assemble(parts, pairs.index), *outs)
 
 
@@ -192,6 +286,7 @@ def density_sums(pairs: Pairs, m, v, h, dim: int, kernel: str) -> dict:
     dict of array
         ``rho rho_dh wcount wcount_dh div_v`` (N,) and ``rot_v`` (N, 3).
     """
+    v = v[:, :dim]                                           # active axes (iact)
     mv = jnp.concatenate([m[:, None], v], axis=1)            # one gather per pair
 
     def one(g):
@@ -204,9 +299,9 @@ def density_sums(pairs: Pairs, m, v, h, dim: int, kernel: str) -> dict:
             return jnp.sum(jnp.where(mask, a, 0.0), axis=1)
 
         rho = jnp.where(g.row_ok, total(t.rho, g.valid), 1.0)   # padding rows: inert
-        div_v, rot_v = hydro.end_density(
-            rho, total(t.div_v, g.other),
-            jnp.sum(jnp.where(g.other[..., None], t.rot_v, 0.0), axis=1))
+        rot_v_sum = jnp.sum(jnp.where(g.other[..., None], t.rot_v, 0.0), axis=1)
+        div_v, rot_v = hydro.end_density(rho, total(t.div_v, g.other), rot_v_sum)
+        rot_v = iact.vector3(rot_v, 3 - rot_v.shape[-1])
         return dict(rho=rho, rho_dh=total(t.rho_dh, g.valid), wcount=total(t.wcount, g.valid),
                     wcount_dh=total(t.wcount_dh, g.valid), div_v=div_v, rot_v=rot_v)
 
@@ -235,6 +330,11 @@ class SolveInfo(NamedTuple):
     error: jax.Array
     h_ratio: jax.Array
     h_reached: jax.Array
+
+
+#: `jax.ad_checkpoint.checkpoint_name` of the Newton loop's results in `solve_h`
+#: (converged h, root mask, diagnostics: (N,) arrays and scalars).
+H_SOLVE_NAME = "h_solve"
 
 
 def _powd(h, dim):
@@ -336,6 +436,11 @@ def solve_h(pairs: Pairs, h0, s, params: Params):
     params_ng = jax.tree_util.tree_map(jax.lax.stop_gradient, params)
     h_star, done, root, it, ratio, reached = _newton(pairs_ng, jax.lax.stop_gradient(h0),
                                                      jax.lax.stop_gradient(s), params_ng)
+    # Named so that a checkpoint policy can keep the solve: JAX cannot save a while
+    # loop's own outputs, and without these names a rematerialised step reruns the
+    # whole Newton loop in its backward pass (for h, and for the rebuild decision).
+    h_star, done, root, it, ratio, reached = checkpoint_name(
+        (h_star, done, root, it, ratio, reached), H_SOLVE_NAME)
     eta_d = _powd(jnp.asarray(params.eta, h0.dtype), dim)
 
     def residual(h):

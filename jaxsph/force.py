@@ -45,7 +45,8 @@ def force_sums(pairs: Pairs, v, parts: dict, dim: int, kernel: str) -> dict:
         ``a_hydro`` (N, 3), ``u_dt``, ``h_dt_sum`` (multiply by h/d in end force)
         and ``v_sig`` (N,).
     """
-    table = jnp.stack([parts[k] for k in FORCE_FIELDS] + [v[:, 0], v[:, 1], v[:, 2]], axis=1)
+    # Neighbour fields and the active velocity components (`iact`), one gather per pair.
+    table = jnp.stack([parts[k] for k in FORCE_FIELDS] + [v[:, k] for k in range(dim)], axis=1)
     table = jnp.concatenate([table, jnp.ones((1, table.shape[1]), table.dtype)], axis=0)
     gamma_k = kernels.kernel_gamma(dim, kernel)
     nf = len(FORCE_FIELDS)
@@ -60,7 +61,7 @@ def force_sums(pairs: Pairs, v, parts: dict, dim: int, kernel: str) -> dict:
         active = g.other & (g.r > 0.0) & (g.r < reach)
         t = iact.force(g.r, g.inv_r, g.dx, dv, pi, pj, dim, kernel)
         acc = jnp.where(active, pj["m"] * t.acc, 0.0)
-        return dict(a_hydro=-jnp.sum(acc[..., None] * g.dx, axis=1),
+        return dict(a_hydro=iact.vector3(-jnp.sum(acc[..., None] * g.dx, axis=1)),
                     u_dt=jnp.sum(jnp.where(active, t.u_dt, 0.0), axis=1),
                     h_dt_sum=jnp.sum(jnp.where(active, t.h_dt, 0.0), axis=1),
                     v_sig_pairs=jnp.max(jnp.where(active, t.v_sig, -jnp.inf), axis=1))

@@ -39,10 +39,12 @@ Neighbour structure: piecewise constant, capacities fixed outside
 Rematerialisation
     `evolve` (used by `simulate`) is a checkpointed ``lax.scan`` of
     `integrate.step_fixed`: each step under ``jax.checkpoint`` with
-    `step_policy` (integer results such as the neighbour tables kept,
-    floating-point internals recomputed), and above `SINGLE_LEVEL_MAX_STEPS` steps blocks of
+    `step_policy` (the named neighbour tables and h-solve results kept,
+    everything else recomputed), and above `SINGLE_LEVEL_MAX_STEPS` steps blocks of
     about sqrt(n) steps checkpointed too, so reverse mode stores O(sqrt(n))
-    states plus one block's integer tables and one step's internals
+    states plus one block's tables and one step's internals. Levels of more
+    than `density.ROW_CHUNK_PAIRS` pairs are applied in rematerialised row
+    chunks (`density.rowwise`), so a step's internals are one chunk's
     (``benchmarks/RESULTS.md`` "Gradients (issue 5)").
 
 Case and parameter builders
@@ -62,7 +64,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsph import cases, cells, integrate
+from jaxsph import cases, cells, density, integrate
 from jaxsph.state import ErrorCode, Params, State
 
 #: `cells.allocate` settings for differentiated runs: a wider search radius (the
@@ -297,21 +299,39 @@ def simulate(state: State, params: Params, n_steps: int, dt, grid: cells.CellGri
     return state, diag
 
 
+#: What `step_policy` keeps by name: the neighbour tables and the h solve's results.
+SAVED_NAMES = (cells.TABLES_NAME, density.H_SOLVE_NAME)
+
+
 def _is_discrete(aval) -> bool:
     dtype = getattr(aval, "dtype", None)
     return dtype is not None and (jnp.issubdtype(dtype, jnp.integer) or dtype == jnp.bool_)
 
 
 def step_policy(prim, *avals, **params) -> bool:
-    """Checkpoint policy of one step: keep the results of integer and boolean operations.
+    """Checkpoint policy of one step: keep integer results and the h solve's results.
 
-    Saved: the outputs of operations whose inputs are all integers or booleans
-    (neighbour tables, sort orders, cell indices, masks), which carry no
-    derivative; every floating-point intermediate is recomputed. The step's
-    recomputation in the backward pass then skips the neighbour search (measured:
-    about 15 % off a gradient). The h solve's Newton ``while`` loop is recomputed
-    regardless: JAX stages ``while`` loops into the backward pass whatever the policy.
+    Saved:
+
+    * the outputs of operations whose inputs are all integers or booleans
+      (neighbour tables, sort orders, cell indices, masks), which carry no
+      derivative: the step's recomputation in the backward pass skips the
+      neighbour search;
+    * the values named `SAVED_NAMES` (`jax.ad_checkpoint.checkpoint_name`): the
+      tables `cells.build` returns and the results of the h solve's Newton loop
+      (`density.H_SOLVE_NAME`: converged h, root mask, diagnostics). JAX stages a
+      ``while`` loop into the backward pass whatever a policy says of its
+      outputs; with these names the loop is dead code there and only the
+      implicit derivative's one evaluation remains.
+
+    Every other floating-point intermediate is recomputed. Keeping the names
+    alone (recomputing the integer results) would save memory, but it gave
+    reverse-mode derivatives that disagree with forward mode through 100 steps
+    of sod_1d (197.1 against 197.6 along P_L; measured, cause not found), so
+    the integer results stay.
     """
+    if prim.name == "name":
+        return params.get("name") in SAVED_NAMES
     return bool(avals) and all(_is_discrete(a) for a in avals)
 
 

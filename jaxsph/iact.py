@@ -7,6 +7,13 @@ the kernel supports; the caller masks empty slots and ``j = i``.
 
 Naming: subscript ``i`` is the receiving particle (the row), ``j`` the neighbour;
 ``dx = x_i - x_j`` (minimum image), ``dv = v_i - v_j`` (predicted velocities).
+
+Vectors: the loops pass only the ``dim`` active components of ``dx`` and ``dv``
+(the others are 0 by the input checks, ``equations.md``: "unused ones are 0"), so
+a 1D run does a third of the vector arithmetic of a 3D one. Sums over
+components run x, y, z in that order; the inactive components would add exact
+zeros, so the results are those of the 3-component formulas. `cross` returns
+only the components that can be non-zero and `vector3` puts them back.
 """
 
 from __future__ import annotations
@@ -27,8 +34,9 @@ class DensityTerms(NamedTuple):
         ``m_j W``, ``m_j ∂W/∂h``, ``W``, ``∂W/∂h`` at ``(r, h_i)``.
     div_v : array
         ``m_j (v_ij·x_ij) (1/r) ∂W/∂r`` (0 at r = 0); the loop divides by ``-rho_i``.
-    rot_v : array, shape (..., 3)
-        ``m_j (v_ij × x_ij) (1/r) ∂W/∂r`` (0 at r = 0); the loop divides by ``rho_i``.
+    rot_v : array, shape (..., c)
+        ``m_j (v_ij × x_ij) (1/r) ∂W/∂r`` (0 at r = 0); the loop divides by ``rho_i``;
+        the components `cross` returns.
     """
 
     rho: object
@@ -44,8 +52,8 @@ def safe_norm(dx):
 
     Parameters
     ----------
-    dx : array, shape (..., 3)
-        Vectors.
+    dx : array, shape (..., c)
+        Vectors (c = 1, 2 or 3 components, summed in order).
 
     Returns
     -------
@@ -54,7 +62,7 @@ def safe_norm(dx):
     inv_r : array, shape (...)
         ``1/r``, 0 where r = 0.
     """
-    r2 = dx[..., 0] * dx[..., 0] + dx[..., 1] * dx[..., 1] + dx[..., 2] * dx[..., 2]
+    r2 = dot(dx, dx)
     pos = r2 > 0.0
     r2_safe = jnp.where(pos, r2, 1.0)
     r_safe = jnp.sqrt(r2_safe)
@@ -62,15 +70,42 @@ def safe_norm(dx):
 
 
 def cross(a, b):
-    """Cross product along the last axis, component order of ``swift-physics.md`` §2.2."""
-    return jnp.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                      a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+    """Return ``a × b`` along the last axis, component order of ``swift-physics.md`` §2.2.
+
+    With c = 3 components the full product. With the active components of a 2D
+    (c = 2) or 1D (c = 1) run, whose other components are 0, only the ones that
+    can be non-zero: z, shape (..., 1), in 2D; none, shape (..., 0), in 1D.
+    """
+    c = a.shape[-1]
+    if c == 3:
+        return jnp.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                          a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                          a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+    if c == 2:
+        return (a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])[..., None]
+    return jnp.zeros(a.shape[:-1] + (0,), a.dtype)
+
+
+def vector3(a, first: int = 0):
+    """Embed the (..., c) components ``a`` as components ``first ... first + c - 1`` of 3.
+
+    ``vector3(a_active)`` for the active axes (x ... ), ``vector3(rot, 3 - c)``
+    for the result of `cross` (the last components); the others are 0.
+    """
+    c = a.shape[-1]
+    if c == 3:
+        return a
+    lead = jnp.zeros(a.shape[:-1] + (first,), a.dtype)
+    tail = jnp.zeros(a.shape[:-1] + (3 - first - c,), a.dtype)
+    return jnp.concatenate([lead, a, tail], axis=-1)
 
 
 def dot(a, b):
-    """Dot product along the last axis, summed x, y, z in that order."""
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+    """Dot product along the last axis, summed x, y, z in that order (any c components)."""
+    out = a[..., 0] * b[..., 0]
+    for k in range(1, a.shape[-1]):
+        out = out + a[..., k] * b[..., k]
+    return out
 
 
 def number_density(r, h_i, dim: int, kernel: str):
@@ -103,8 +138,8 @@ def density(r, inv_r, dx, dv, m_j, h_i, dim: int, kernel: str) -> DensityTerms:
     ----------
     r, inv_r : array, shape (N, K)
         Distance and its inverse (0 at r = 0).
-    dx, dv : array, shape (N, K, 3)
-        ``x_i - x_j`` and ``v_i - v_j``.
+    dx, dv : array, shape (N, K, c)
+        ``x_i - x_j`` and ``v_i - v_j`` (active components, or all 3).
     m_j : array, shape (N, K)
         Neighbour masses.
     h_i : array, shape (N, 1)
@@ -154,8 +189,8 @@ def force(r, inv_r, dx, dv, pi: dict, pj: dict, dim: int, kernel: str) -> ForceT
     ----------
     r, inv_r : array, shape (N, K)
         Distance and its inverse (0 at r = 0; the caller masks r = 0 pairs).
-    dx, dv : array, shape (N, K, 3)
-        ``x_ij`` and ``v_ij`` (predicted velocities).
+    dx, dv : array, shape (N, K, c)
+        ``x_ij`` and ``v_ij`` (predicted velocities; active components, or all 3).
     pi, pj : dict of array
         Row and neighbour particle quantities ``h m rho pressure soundspeed f_gradh
         balsara``, shapes (N, 1) and (N, K).

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from conftest import ETA, lattice
 
-from jaxsph import cases, density, gradients, integrate, kernels
+from jaxsph import cases, cells, density, gradients, integrate, kernels
 from jaxsph.state import Params, State
 
 #: One xdist worker for the whole file (with ``--dist loadgroup``): its tests share
@@ -536,3 +536,82 @@ def test_plan_rejects_missing_dt_and_reports_errors():
     with pytest.raises(TypeError, match="unknown float"):
         build(P_left=1.0)
     assert cases.get_case("sod_1d").kind == "sod"
+
+
+def _count_primitive(jaxpr, name: str) -> int:
+    """Equations of primitive ``name`` in a jaxpr, sub-jaxprs (scan, cond, remat) included."""
+    total = 0
+    for eqn in jaxpr.eqns:
+        total += eqn.primitive.name == name
+        for value in eqn.params.values():
+            for sub in value if isinstance(value, (tuple, list)) else (value,):
+                sub = getattr(sub, "jaxpr", sub)       # ClosedJaxpr -> Jaxpr
+                if hasattr(sub, "eqns"):
+                    total += _count_primitive(sub, name)
+    return total
+
+
+def test_backward_pass_of_a_step_reruns_no_newton_loop():
+    """The checkpointed step keeps its converged h solve and tables (`gradients.step_policy`).
+
+    Its backward pass recomputes the floating-point pair terms, but neither the
+    Newton ``while`` loop of the h solve (nor the rebuild branch's) nor the
+    neighbour search: the backward jaxpr holds no ``while`` at all, while the
+    forward one holds the h solve's. Without the `density.H_SOLVE_NAME` names the
+    backward reran both loops.
+    """
+    state, params = _nonuniform(1)
+    grid = _grid(1)
+    dt = _safe_dt(state, params)
+    init, _ = integrate.initialise_fixed(state, params, grid)
+
+    def f(x):
+        final, _ = gradients.evolve(init.replace(x=x), params, 2, dt, grid)
+        return jnp.sum(final.rho)
+
+    forward = jax.make_jaxpr(f)(init.x).jaxpr
+    _, backward = jax.vjp(f, init.x)
+    assert _count_primitive(forward, "while") >= 1
+    assert _count_primitive(jax.make_jaxpr(backward)(1.0).jaxpr, "while") == 0
+
+
+@pytest.mark.parametrize("dim", [1, 3], ids=lambda d: f"dim={d}")
+def test_row_chunked_tables_give_the_same_values_and_gradients(dim, monkeypatch):
+    """`density.rowwise` in row chunks (`density.PairRows`) = the whole table at once.
+
+    A big level is applied chunk by chunk (each chunk computes its own geometry,
+    under ``jax.checkpoint``), with the last chunk padded. Forced here on a
+    small state by lowering `density.ROW_CHUNK_PAIRS`, the five probe scalars
+    (density, h solve, force, one step) and their gradients with respect to
+    ``x v u m gamma alpha eta`` must agree with the unchunked ones to round-off.
+    """
+    state, params = _nonuniform(dim)
+    grid = _grid(dim)
+    dt = _safe_dt(state, params)
+    p = _primals(state, params)
+    w = _weights(state.n)
+
+    def probe_and_grad():
+        f = functools.partial(_probe, state=state, params=params, dt=dt, w=w, grid=grid)
+        value, err = jax.jit(f)(p)          # fresh jit wrappers: traced anew
+        grad = jax.jit(jax.grad(lambda q: jnp.sum(f(q)[0])))(p)
+        assert int(err) == 0
+        return np.asarray(value), grad
+
+    whole_value, whole_grad = probe_and_grad()
+    (level,) = grid.levels
+    rows, k = level.rows, level.max_neighbours
+    chunks = next(c for c in (3, 5, 7) if rows % c)            # a padded last chunk
+    monkeypatch.setattr(density, "ROW_CHUNK_PAIRS", -(-rows * k // chunks))
+    assert density.row_chunks(rows, k) == chunks
+    nb = cells.build(state.x, cells.search_radius(state.h, dim, params.kernel,
+                                                  grid.search_margin),
+                     jnp.asarray(params.box), grid, dim)
+    assert isinstance(density.pair_geometry(state.x, nb, params.box, dim).groups[0],
+                      density.PairRows)
+    value, grad = probe_and_grad()
+    np.testing.assert_allclose(value, whole_value, rtol=1e-13)
+    for key in whole_grad:
+        np.testing.assert_allclose(np.asarray(grad[key]), np.asarray(whole_grad[key]),
+                                   rtol=1e-11, atol=1e-13 * float(np.max(np.abs(
+                                       np.asarray(whole_grad[key])))), err_msg=key)
