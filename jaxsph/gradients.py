@@ -41,8 +41,8 @@ Rematerialisation
     `integrate.step_fixed`: each step under ``jax.checkpoint`` with
     `step_policy` (integer results, the neighbour tables and the named h-solve
     results kept, floating-point internals recomputed), and above
-    `SINGLE_LEVEL_MAX_STEPS` steps blocks of about sqrt(n) steps checkpointed too, so reverse mode stores O(sqrt(n))
-    states plus one block's tables and one step's internals. Levels of more
+    `SINGLE_LEVEL_MAX_STEPS` steps blocks of about sqrt(n) steps checkpointed
+    too, so reverse mode stores O(sqrt(n)) states plus one block's tables and one step's internals. Levels of more
     than `density.ROW_CHUNK_PAIRS` pairs are applied in rematerialised row
     chunks (`density.rowwise`), so a step's internals are one chunk's
     (``benchmarks/RESULTS.md`` "Gradients (issue 5)").
