@@ -42,10 +42,10 @@ Rematerialisation
     `step_policy` (integer results, the neighbour tables and the named h-solve
     results kept, floating-point internals recomputed), and above
     `SINGLE_LEVEL_MAX_STEPS` steps blocks of about sqrt(n) steps checkpointed
-    too, so reverse mode stores O(sqrt(n)) states plus one block's tables and one step's internals. Levels of more
-    than `density.ROW_CHUNK_PAIRS` pairs are applied in rematerialised row
-    chunks (`density.rowwise`), so a step's internals are one chunk's
-    (``benchmarks/RESULTS.md`` "Gradients (issue 5)").
+    too, so reverse mode stores O(sqrt(n)) states plus one block's tables and
+    one step's internals. Levels of more than `density.ROW_CHUNK_PAIRS` pairs
+    are applied in rematerialised row chunks (`density.rowwise`), so a step's
+    internals are one chunk's (``benchmarks/RESULTS.md`` "Gradients (issue 5)").
 
 Case and parameter builders
     `case_builder` maps the case floats (Sod ``rho_L v_L P_L rho_R v_R P_R``,
