@@ -13,7 +13,10 @@ step. dt = 0.5 x the initial CFL step, fixed. Capacities come from
 `gradients.plan` (its defaults: search margin 1.3, so that the h solve never
 needs the in-step table rebuild, capacity head-room 1.5; it runs the K steps
 forward once, outside the timings, and reallocates until no step overflows), and
-the timed runs' error bits are checked.
+the timed runs' error bits are checked. The forward run uses the plan's grid with
+the forward oracle's ``row_chunk_pairs`` (`cells.ROW_CHUNK_PAIRS`: the pair
+geometry held whole up to 2^23 pairs a level); the gradient uses the plan's grid
+as it is (row chunks of at most `gradients.GRADIENT_ROW_CHUNK_PAIRS` pairs).
 
 Each configuration runs in its own subprocess, so ``ru_maxrss`` is its own peak:
 first the forward program (compiled, then timed: best of 3 when a call takes
@@ -34,6 +37,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -116,7 +120,7 @@ def _one(dim: int, n: int, steps: int, factor: float) -> dict:
     import jax.numpy as jnp
 
     import jaxsph  # noqa: F401  (64-bit)
-    from jaxsph import gradients
+    from jaxsph import cells, gradients
 
     state, params = _state(dim, n)
     t0 = time.perf_counter()
@@ -125,21 +129,25 @@ def _one(dim: int, n: int, steps: int, factor: float) -> dict:
     t_setup = time.perf_counter() - t0
     rss_setup = _rss_mib()
 
-    def run(x, v, u, m):
+    def run(x, v, u, m, grid):
         final, diag = gradients.simulate(state.replace(x=x, v=v, u=u, m=m), params, steps, dt,
                                          grid)
         return jnp.sum(final.m * final.u) + jnp.sum(final.rho), (diag.error, diag.rebuilds,
                                                                   diag.iterations)
 
     args = (state.x, state.v, state.u, state.m)
+    # The forward run holds its pair geometry as the forward oracle does; the
+    # gradient takes the plan's grid (row chunks above GRADIENT_ROW_CHUNK_PAIRS).
+    fwd_grid = grid.replace(row_chunk_pairs=cells.ROW_CHUNK_PAIRS)
     t0 = time.perf_counter()
-    fwd = jax.jit(run).lower(*args).compile()
+    fwd = jax.jit(functools.partial(run, grid=fwd_grid)).lower(*args).compile()
     t_compile_fwd = time.perf_counter() - t0
     (value, (err, rebuilds, iterations)), t_fwd = _timed(fwd, args)
     rss_fwd = _rss_mib()
     if int(err):
         return dict(error=int(err))
-    grad_fn = jax.jit(jax.grad(run, argnums=(0, 1, 2, 3), has_aux=True))
+    grad_fn = jax.jit(jax.grad(functools.partial(run, grid=grid), argnums=(0, 1, 2, 3),
+                               has_aux=True))
     t0 = time.perf_counter()
     grad = grad_fn.lower(*args).compile()
     t_compile_grad = time.perf_counter() - t0

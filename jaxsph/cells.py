@@ -78,6 +78,12 @@ CAPACITY_FACTOR = 1.25
 TABLES_NAME = "neighbour_tables"
 #: Target number of candidate pairs per chunk of home cells in the build.
 CHUNK_PAIRS = 1 << 22
+#: Default `CellGrid.row_chunk_pairs`: a level of more pairs (rows x K) than this has
+#: its pair terms applied in row chunks of at most this many pairs
+#: (`density.rowwise`). Large enough that the forward oracle holds the whole pair
+#: geometry of the sizes it is validated at (the separations are then computed
+#: once per table); `gradients.plan` lowers it for reverse mode.
+ROW_CHUNK_PAIRS = 1 << 23
 #: Most grid levels (a factor 2^(MAX_LEVELS-1) between the finest and coarsest cell).
 MAX_LEVELS = 6
 #: When a reallocation must make the cells larger (h grew past them), they are sized
@@ -157,6 +163,12 @@ class CellGrid:
         The ``grid_margin`` the shapes were measured with (kept by reallocations).
     max_levels : int
         The ``max_levels`` the shapes were measured with (kept by reallocations).
+    row_chunk_pairs : int
+        Pair terms of a level of more pairs than this are applied in row chunks of
+        at most this many pairs, each computing its own geometry
+        (`density.pair_geometry`, `density.rowwise`): memory bounded by one chunk's
+        pair arrays, at the price of recomputing the separations in each sum.
+        Kept by reallocations.
     """
 
     levels: tuple[Level, ...]
@@ -164,6 +176,7 @@ class CellGrid:
     chunk_pairs: int = CHUNK_PAIRS
     grid_margin: float = GRID_MARGIN
     max_levels: int = MAX_LEVELS
+    row_chunk_pairs: int = ROW_CHUNK_PAIRS
 
     @classmethod
     def single(cls, ncell, n: int, cell_capacity: int, max_neighbours: int,
@@ -727,7 +740,8 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
         A grid that overflowed. Its level shapes are kept while they hold every
         search radius and are not much coarser than needed (`GRID_KEEP`); when
         the cells must grow, they grow for `GRID_GROWTH` times the largest radius.
-        Where the shapes are kept, no capacity shrinks below its old value.
+        Where the shapes are kept, no capacity shrinks below its old value; its
+        ``row_chunk_pairs`` is kept.
     min_search_radius : float
         Size the coarsest cells for at least this search radius.
     max_levels : int, optional
@@ -778,7 +792,9 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
                   for lv, old in zip(levels, previous.levels, strict=True)]
     return CellGrid(levels=tuple(levels), search_margin=float(search_margin),
                     chunk_pairs=int(chunk_pairs), grid_margin=float(grid_margin),
-                    max_levels=int(max_levels))
+                    max_levels=int(max_levels),
+                    row_chunk_pairs=(previous.row_chunk_pairs if previous is not None
+                                     else ROW_CHUNK_PAIRS))
 
 
 def _top_side(shapes, box, dim) -> float:

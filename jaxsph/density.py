@@ -17,6 +17,7 @@ particles pinned at ``h_min``/``h_max``, or not converged, get ``dh = 0``.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import NamedTuple
 
@@ -60,7 +61,10 @@ class PairGeometry(NamedTuple):
     inv_r: jax.Array
 
 
-class PairRows(NamedTuple):
+@functools.partial(jax.tree_util.register_dataclass, data_fields=("rows", "nbr"),
+                   meta_fields=("chunks",))
+@dataclasses.dataclass(frozen=True)
+class PairRows:
     """A level whose pair geometry is not held (`row_chunks` > 1): its table only.
 
     `rowwise` computes the geometry (`PairGeometry`) chunk by chunk of rows.
@@ -71,10 +75,13 @@ class PairRows(NamedTuple):
         As `PairGeometry.rows`.
     nbr : array of int32, shape (R, K)
         As `PairGeometry.nbr`.
+    chunks : int
+        Number of row chunks (static: a pytree aux field).
     """
 
     rows: jax.Array
     nbr: jax.Array
+    chunks: int
 
 
 class Pairs(NamedTuple):
@@ -84,7 +91,7 @@ class Pairs(NamedTuple):
     ----------
     groups : tuple of PairGeometry or PairRows
         One per grid level: the geometry, or for a level of more than
-        `ROW_CHUNK_PAIRS` pairs only its table (`rowwise` then works in chunks).
+        ``row_chunk_pairs`` pairs only its table (`rowwise` then works in chunks).
     index : array of int32, shape (N,)
         Row of sorted particle p in the concatenated groups (`cells.assemble`).
     x : array, shape (N, dim)
@@ -138,7 +145,8 @@ def geometry(x, rows, nbr, box) -> PairGeometry:
                         r=r, inv_r=inv_r)
 
 
-def pair_geometry(x, nb: cells.Neighbours, box, dim: int) -> Pairs:
+def pair_geometry(x, nb: cells.Neighbours, box, dim: int,
+                  row_chunk_pairs: int = cells.ROW_CHUNK_PAIRS) -> Pairs:
     """Separations and distances of every table entry (of small levels; see `Pairs`).
 
     Parameters
@@ -151,6 +159,9 @@ def pair_geometry(x, nb: cells.Neighbours, box, dim: int) -> Pairs:
         Box sides.
     dim : int
         Number of active axes.
+    row_chunk_pairs : int
+        A level of more pairs than this keeps only its table (`PairRows`) and is
+        applied in row chunks (`row_chunks`); pass `cells.CellGrid.row_chunk_pairs`.
 
     Returns
     -------
@@ -159,9 +170,12 @@ def pair_geometry(x, nb: cells.Neighbours, box, dim: int) -> Pairs:
     """
     x = x[:, :dim]
     box = jnp.asarray(box, x.dtype)
-    groups = tuple(geometry(x, g.rows, g.nbr, box) if row_chunks(*g.nbr.shape) == 1
-                   else PairRows(rows=g.rows, nbr=g.nbr) for g in nb.groups)
-    return Pairs(groups=groups, index=nb.index, x=x, box=box)
+    groups = []
+    for g in nb.groups:
+        chunks = row_chunks(*g.nbr.shape, row_chunk_pairs)
+        groups.append(geometry(x, g.rows, g.nbr, box) if chunks == 1
+                      else PairRows(rows=g.rows, nbr=g.nbr, chunks=chunks))
+    return Pairs(groups=tuple(groups), index=nb.index, x=x, box=box)
 
 
 def brute_pairs(x, box, dim: int) -> Pairs:
@@ -174,18 +188,13 @@ def brute_pairs(x, box, dim: int) -> Pairs:
     return Pairs(groups=(geometry(x, rows, nbr, box),), index=rows, x=x, box=box)
 
 
-#: A level whose table holds more pairs (rows x K) than this applies the pair
-#: terms in row chunks of at most this many pairs (`rowwise`).
-ROW_CHUNK_PAIRS = 1 << 21
-
-
-def row_chunks(n_rows: int, k: int) -> int:
+def row_chunks(n_rows: int, k: int, row_chunk_pairs: int) -> int:
     """Return how many row chunks `rowwise` splits an (n_rows, k) table into (static).
 
-    The fewest chunks of at most `ROW_CHUNK_PAIRS` pairs each; 1 for a table of
-    at most that size.
+    The fewest chunks of at most ``row_chunk_pairs`` pairs each; 1 for a table
+    of at most that size.
     """
-    return max(1, -(-n_rows * k // ROW_CHUNK_PAIRS))
+    return max(1, -(-n_rows * k // int(row_chunk_pairs)))
 
 
 def _apply_rows(g, fn, pairs: Pairs):
@@ -203,7 +212,7 @@ def _apply_rows(g, fn, pairs: Pairs):
     if isinstance(g, PairGeometry):
         return fn(g)
     n_rows, k = g.nbr.shape
-    chunks = row_chunks(n_rows, k)
+    chunks = g.chunks
     size = -(-n_rows // chunks)
     n = pairs.x.shape[0]
     rows = jnp.pad(g.rows, (0, chunks * size - n_rows), constant_values=n)
@@ -222,7 +231,7 @@ def rowwise(pairs: Pairs, fn):
     """Apply ``fn(group) -> pytree of (R, ...) arrays`` per level; assemble per particle.
 
     ``fn`` must treat rows independently: a large level is applied in row
-    chunks (`row_chunks`, `ROW_CHUNK_PAIRS`).
+    chunks (`PairRows`, `row_chunks`).
     """
     outs = [_apply_rows(g, fn, pairs) for g in pairs.groups]
     return jax.tree_util.tree_map(lambda *parts: cells.assemble(parts, pairs.index), *outs)
@@ -488,7 +497,7 @@ def _density_impl(state: State, params: Params, grid, solve: bool):
     s = cells.search_radius(state.h, params.dim, params.kernel, grid.search_margin)
     nb = cells.build(state.x, s, box, grid, params.dim)
     o = nb.order
-    pairs = pair_geometry(state.x[o], nb, box, params.dim)
+    pairs = pair_geometry(state.x[o], nb, box, params.dim, grid.row_chunk_pairs)
     err = state.error | nb.error
     if solve:
         h, info = solve_h(pairs, state.h[o], s[o], params)

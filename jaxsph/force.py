@@ -81,7 +81,7 @@ def _force_impl(state: State, params: Params, grid):
     s = cells.search_radius(state.h, params.dim, params.kernel, grid.search_margin)
     nb = cells.build(state.x, s, box, grid, params.dim)
     o = nb.order
-    pairs = pair_geometry(state.x[o], nb, box, params.dim)
+    pairs = pair_geometry(state.x[o], nb, box, params.dim, grid.row_chunk_pairs)
     parts = {k: a[o] for k, a in _parts(state).items()}
     out = force_sums(pairs, state.v[o], parts, params.dim, params.kernel)
     out["h_dt"] = hydro.end_force(out.pop("h_dt_sum"), parts["h"], params.dim)

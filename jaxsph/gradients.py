@@ -43,8 +43,9 @@ Rematerialisation
     results kept, floating-point internals recomputed), and above
     `SINGLE_LEVEL_MAX_STEPS` steps blocks of about sqrt(n) steps checkpointed
     too, so reverse mode stores O(sqrt(n)) states plus one block's tables and
-    one step's internals. Levels of more than `density.ROW_CHUNK_PAIRS` pairs
-    are applied in rematerialised row chunks (`density.rowwise`), so a step's
+    one step's internals. In the grids `plan` returns, levels of more than
+    `GRADIENT_ROW_CHUNK_PAIRS` pairs are applied in rematerialised row chunks
+    (`cells.CellGrid.row_chunk_pairs`, `density.rowwise`), so a step's
     internals are one chunk's (``benchmarks/RESULTS.md`` "Gradients (issue 5)").
 
 Case and parameter builders
@@ -70,6 +71,11 @@ from jaxsph.state import ErrorCode, Params, State
 #: `cells.allocate` settings for differentiated runs: a wider search radius (the
 #: h solve rarely needs the in-step rebuild) and more capacity head-room.
 ALLOCATE_DEFAULTS = dict(search_margin=1.3, capacity_factor=1.5)
+#: `cells.CellGrid.row_chunk_pairs` of the grids `plan` returns: in reverse mode each
+#: row chunk is rematerialised, so a step's backward pass holds one chunk's pair
+#: terms (about 210 float arrays of chunk rows x K). Smaller than the forward
+#: default `cells.ROW_CHUNK_PAIRS`, whose chunks a gradient would hold ~200 copies of.
+GRADIENT_ROW_CHUNK_PAIRS = 1 << 21
 #: Names of the Sod state floats `case_builder` accepts (left/right (rho, v, P)).
 SOD_FLOATS = ("rho_L", "v_L", "P_L", "rho_R", "v_R", "P_R")
 #: Sedov floats `case_builder` accepts.
@@ -132,7 +138,11 @@ def plan(state: State, params: Params, n_steps: int, dt=None, *, safety: float =
 
     Runs the initialisation and the ``n_steps`` steps forward (jitted, no
     derivatives), reallocating and redoing on any overflow, until one grid
-    serves every step. Pass ``plan.dt`` and ``plan.grid`` to `simulate`.
+    serves every step. Pass ``plan.dt`` and ``plan.grid`` to `simulate`. The
+    grid returned applies levels of more than `GRADIENT_ROW_CHUNK_PAIRS` pairs in
+    row chunks (``row_chunk_pairs``), for reverse mode's memory; a forward-only
+    run is faster with ``plan.grid.replace(row_chunk_pairs=cells.ROW_CHUNK_PAIRS)``
+    (the same values).
 
     Parameters
     ----------
@@ -189,7 +199,8 @@ def plan(state: State, params: Params, n_steps: int, dt=None, *, safety: float =
             if float(dt) > float(final.dt):
                 raise RuntimeError(f"fixed dt = {float(dt)!r} exceeds the CFL step "
                                    f"{float(final.dt)!r} of the final state: take a smaller dt")
-            return Plan(dt=float(dt), grid=grid)
+            return Plan(dt=float(dt), grid=grid.replace(row_chunk_pairs=min(
+                grid.row_chunk_pairs, GRADIENT_ROW_CHUNK_PAIRS)))
     raise RuntimeError("capacities did not settle after "
                        f"{integrate.MAX_REDO} reallocations")  # pragma: no cover
 

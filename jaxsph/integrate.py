@@ -254,7 +254,7 @@ def _tables_and_h(state: State, params: Params, grid: cells.CellGrid, h_search):
     s = cells.search_radius(jax.lax.stop_gradient(h_search), dim, kernel, grid.search_margin)
     nb = cells.build(state.x, s, box, grid, dim)
     o = nb.order
-    pairs = density.pair_geometry(state.x[o], nb, box, dim)
+    pairs = density.pair_geometry(state.x[o], nb, box, dim, grid.row_chunk_pairs)
     h, info = density.solve_h(pairs, state.h[o], s[o], params)
     return nb, pairs, h, info, s
 

@@ -52,6 +52,13 @@ set(REFSPH_SOURCES
   src/threadpool.c
 )
 
+if(REFSPH_SANITIZE STREQUAL "thread")
+  # The O(N^2) reference sums of the tests (naive.c) run in the calling thread on a
+  # private copy of the particles: nothing there for TSan to check, and instrumented
+  # they took most of the TSan suite's time (test_cell: 427 s).
+  set_source_files_properties(src/naive.c PROPERTIES COMPILE_OPTIONS "-fno-sanitize=thread")
+endif()
+
 add_library(refsph_obj OBJECT ${REFSPH_SOURCES})
 set_target_properties(refsph_obj PROPERTIES POSITION_INDEPENDENT_CODE ON C_EXTENSIONS OFF)
 target_compile_options(refsph_obj PRIVATE ${REFSPH_C_FLAGS} ${REFSPH_OPT_FLAGS}

@@ -498,6 +498,10 @@ def test_sedov_energy_and_time_step_derivatives():
     pl = gradients.plan(state, params, n_steps, max_levels=1, grid_margin=2.0)
     grid, dt = pl.grid, pl.dt
     assert grid.levels[0].ncell[1:] == (1, 1) and len(grid.levels) == 1
+    # Plans chunk big levels for reverse mode; a reallocation keeps that.
+    assert grid.row_chunk_pairs == gradients.GRADIENT_ROW_CHUNK_PAIRS < cells.ROW_CHUNK_PAIRS
+    assert integrate.allocate(state, params, previous=grid).row_chunk_pairs == \
+        gradients.GRADIENT_ROW_CHUNK_PAIRS
     rng = np.random.default_rng(3)
     w_rho = jnp.asarray(rng.uniform(0.5, 1.5, state.n))
     w_u = jnp.asarray(rng.uniform(0.5, 1.5, state.n))
@@ -576,14 +580,14 @@ def test_backward_pass_of_a_step_reruns_no_newton_loop():
 
 
 @pytest.mark.parametrize("dim", [1, 3], ids=lambda d: f"dim={d}")
-def test_row_chunked_tables_give_the_same_values_and_gradients(dim, monkeypatch):
+def test_row_chunked_tables_give_the_same_values_and_gradients(dim):
     """`density.rowwise` in row chunks (`density.PairRows`) = the whole table at once.
 
     A big level is applied chunk by chunk (each chunk computes its own geometry,
     under ``jax.checkpoint``), with the last chunk padded. Forced here on a
-    small state by lowering `density.ROW_CHUNK_PAIRS`, the five probe scalars
-    (density, h solve, force, one step) and their gradients with respect to
-    ``x v u m gamma alpha eta`` must agree with the unchunked ones to round-off.
+    small state by lowering the grid's ``row_chunk_pairs``, the five probe
+    scalars (density, h solve, force, one step) and their gradients with respect
+    to ``x v u m gamma alpha eta`` must agree with the unchunked ones to round-off.
     """
     state, params = _nonuniform(dim)
     grid = _grid(dim)
@@ -591,25 +595,25 @@ def test_row_chunked_tables_give_the_same_values_and_gradients(dim, monkeypatch)
     p = _primals(state, params)
     w = _weights(state.n)
 
-    def probe_and_grad():
+    def probe_and_grad(grid):
         f = functools.partial(_probe, state=state, params=params, dt=dt, w=w, grid=grid)
-        value, err = jax.jit(f)(p)          # fresh jit wrappers: traced anew
+        value, err = jax.jit(f)(p)
         grad = jax.jit(jax.grad(lambda q: jnp.sum(f(q)[0])))(p)
         assert int(err) == 0
         return np.asarray(value), grad
 
-    whole_value, whole_grad = probe_and_grad()
+    whole_value, whole_grad = probe_and_grad(grid)
     (level,) = grid.levels
     rows, k = level.rows, level.max_neighbours
     chunks = next(c for c in (3, 5, 7) if rows % c)            # a padded last chunk
-    monkeypatch.setattr(density, "ROW_CHUNK_PAIRS", -(-rows * k // chunks))
-    assert density.row_chunks(rows, k) == chunks
+    grid = grid.replace(row_chunk_pairs=-(-rows * k // chunks))
+    assert density.row_chunks(rows, k, grid.row_chunk_pairs) == chunks
     nb = cells.build(state.x, cells.search_radius(state.h, dim, params.kernel,
                                                   grid.search_margin),
                      jnp.asarray(params.box), grid, dim)
-    assert isinstance(density.pair_geometry(state.x, nb, params.box, dim).groups[0],
-                      density.PairRows)
-    value, grad = probe_and_grad()
+    group = density.pair_geometry(state.x, nb, params.box, dim, grid.row_chunk_pairs).groups[0]
+    assert isinstance(group, density.PairRows) and group.chunks == chunks
+    value, grad = probe_and_grad(grid)
     np.testing.assert_allclose(value, whole_value, rtol=1e-13)
     for key in whole_grad:
         np.testing.assert_allclose(np.asarray(grad[key]), np.asarray(whole_grad[key]),
