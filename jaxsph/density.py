@@ -145,8 +145,7 @@ def geometry(x, rows, nbr, box) -> PairGeometry:
                         r=r, inv_r=inv_r)
 
 
-def pair_geometry(x, nb: cells.Neighbours, box, dim: int,
-                  row_chunk_pairs: int = cells.ROW_CHUNK_PAIRS) -> Pairs:
+def pair_geometry(x, nb: cells.Neighbours, box, dim: int, row_chunk_pairs: int) -> Pairs:
     """Separations and distances of every table entry (of small levels; see `Pairs`).
 
     Parameters
