@@ -27,7 +27,10 @@ Levels (variable h)
     each coarser level ``l' > l`` in the stencil of grid ``l'`` around the cell
     containing theirs (holding only level-``l'`` particles: "own" cells). Every
     pair with ``r < max(S_i, S_j)`` is found exactly once. With uniform h there
-    is one level and this is the plain cell list.
+    is one level and this is the plain cell list. Small problems get one level
+    too: `allocate` keeps the fewest levels whose build tests at most
+    `CellGrid.level_pairs` candidate pairs (`build_pairs`), since every level is
+    more program to compile and a fixed cost per step.
 
 Layout (inside ``jit``, static shapes)
     Particles are sorted by (level, cell), so each level's particles are
@@ -86,6 +89,13 @@ CHUNK_PAIRS = 1 << 22
 ROW_CHUNK_PAIRS = 1 << 23
 #: Most grid levels (a factor 2^(MAX_LEVELS-1) between the finest and coarsest cell).
 MAX_LEVELS = 6
+#: Default `CellGrid.level_pairs`: `allocate` gives a grid the fewest levels whose
+#: build tests at most this many candidate pairs (cells x home slots x candidates
+#: per row, `build_pairs`); only when no level count gets there does it take all
+#: the levels the spread of h allows. Each level is more code to compile and a
+#: fixed cost per step: a small problem (the 1D cases) runs and compiles fastest on
+#: one plain cell list, while the levels pay where they cut a large search.
+LEVEL_PAIRS = 1 << 22
 #: When a reallocation must make the cells larger (h grew past them), they are sized
 #: for GRID_GROWTH times the largest search radius, so that a run whose h keeps
 #: growing (a blast's centre) reshapes its grid, and recompiles, a few times only.
@@ -169,6 +179,8 @@ class CellGrid:
         (`density.pair_geometry`, `density.rowwise`): memory bounded by one chunk's
         pair arrays, at the price of recomputing the separations in each sum.
         Kept by reallocations.
+    level_pairs : int
+        The ``level_pairs`` the shapes were chosen with (kept by reallocations).
     """
 
     levels: tuple[Level, ...]
@@ -177,6 +189,7 @@ class CellGrid:
     grid_margin: float = GRID_MARGIN
     max_levels: int = MAX_LEVELS
     row_chunk_pairs: int = ROW_CHUNK_PAIRS
+    level_pairs: int = LEVEL_PAIRS
 
     @classmethod
     def single(cls, ncell, n: int, cell_capacity: int, max_neighbours: int,
@@ -663,8 +676,14 @@ def grid_shape(s_max: float, box, dim: int,
     return tuple(out)
 
 
-def _level_shapes(s, box, dim, grid_margin, s_max, max_levels):
-    """Host: nested grid shapes (finest first) for search radii s."""
+def _level_shapes(x, s, box, dim, grid_margin, s_max, max_levels, level_pairs):
+    """Host: nested grid shapes (finest first) for search radii s.
+
+    The coarsest cells hold ``grid_margin · s_max``; below them come as many
+    levels as the spread of ``s`` fills (at most ``max_levels``, and no finer than
+    about 4 cells per particle), less the finest ones where fewer levels already
+    keep the build within ``level_pairs`` candidate pairs (`build_pairs`).
+    """
     top = grid_shape(s_max, box, dim, grid_margin)
     sides = [box[k] / top[k] for k in range(dim)]
     n_lev = 1
@@ -681,7 +700,45 @@ def _level_shapes(s, box, dim, grid_margin, s_max, max_levels):
     shapes = []
     for lvl in range(n_lev):
         shapes.append(tuple(top[k] << (n_lev - 1 - lvl) if k < dim else 1 for k in range(3)))
+    for fewer in range(1, n_lev):
+        if build_pairs(x, s, box, dim, shapes[-fewer:]) <= level_pairs:
+            return shapes[-fewer:]
     return shapes
+
+
+def build_pairs(x, s, box, dim, shapes) -> int:
+    """Host: candidate pairs `build` tests on these level shapes (finest first).
+
+    Per level: cells x own-cell slots (the rows it searches for) x candidates per
+    row (stencil cells x cumulative slots on its own grid, plus stencil cells x
+    own slots on each coarser one), slots at the measured largest occupancies.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Positions.
+    s : ndarray, shape (N,)
+        Search radii.
+    box : ndarray, shape (3,)
+        Box sides.
+    dim : int
+        Number of active axes.
+    shapes : list of tuple of int
+        Cells per axis of each level, finest first.
+
+    Returns
+    -------
+    int
+        The estimate (before the capacity head-room).
+    """
+    _, homes, cums = _occupancies(x, s, box, dim, shapes)
+    stencil = [_stencil_offsets(shape, dim).shape[0] for shape in shapes]
+    total = 0
+    for lvl, shape in enumerate(shapes):
+        per_row = stencil[lvl] * cums[lvl] + sum(stencil[g] * homes[g]
+                                                 for g in range(lvl + 1, len(shapes)))
+        total += int(np.prod(shape)) * homes[lvl] * per_row
+    return total
 
 
 def _occupancies(x, s, box, dim, shapes):
@@ -712,7 +769,7 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
              grid_margin: float | None = None, capacity_factor: float = CAPACITY_FACTOR,
              chunk_pairs: int = CHUNK_PAIRS, previous: CellGrid | None = None,
              min_search_radius: float = 0.0, max_levels: int | None = None,
-             refine: bool = True) -> CellGrid:
+             level_pairs: int | None = None, refine: bool = True) -> CellGrid:
     """Measure capacities on the host and return a `CellGrid` (not jit-compatible).
 
     Parameters
@@ -746,6 +803,10 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
         Size the coarsest cells for at least this search radius.
     max_levels : int, optional
         Most grid levels (default: the previous grid's, else `MAX_LEVELS`).
+    level_pairs : int, optional
+        Fewest levels whose build tests at most this many candidate pairs
+        (default: the previous grid's, else `LEVEL_PAIRS`; 0: every level the
+        spread of h allows).
     refine : bool
         With ``previous``: whether valid old shapes may give way to finer fresh
         ones (off when the failed call's h cannot be trusted, which the fresh
@@ -763,12 +824,14 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
         grid_margin = previous.grid_margin if previous is not None else GRID_MARGIN
     if max_levels is None:
         max_levels = previous.max_levels if previous is not None else MAX_LEVELS
+    if level_pairs is None:
+        level_pairs = previous.level_pairs if previous is not None else LEVEL_PAIRS
     s = search_margin * kernels.kernel_gamma(dim, kernel) * h
     s_max = max(float(s.max()), float(min_search_radius))
-    shapes = _level_shapes(s, box, dim, grid_margin, s_max, max_levels)
+    shapes = _level_shapes(x, s, box, dim, grid_margin, s_max, max_levels, level_pairs)
     if previous is not None:
-        shapes = _reallocated_shapes(previous, shapes, s, box, dim, grid_margin, s_max,
-                                     max_levels, refine)
+        shapes = _reallocated_shapes(previous, shapes, x, s, box, dim, grid_margin, s_max,
+                                     max_levels, level_pairs, refine)
     counts, homes, cums = _occupancies(x, s, box, dim, shapes)
     f = capacity_factor
     single = len(shapes) == 1
@@ -792,7 +855,7 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
                   for lv, old in zip(levels, previous.levels, strict=True)]
     return CellGrid(levels=tuple(levels), search_margin=float(search_margin),
                     chunk_pairs=int(chunk_pairs), grid_margin=float(grid_margin),
-                    max_levels=int(max_levels),
+                    max_levels=int(max_levels), level_pairs=int(level_pairs),
                     row_chunk_pairs=(previous.row_chunk_pairs if previous is not None
                                      else ROW_CHUNK_PAIRS))
 
@@ -803,7 +866,8 @@ def _top_side(shapes, box, dim) -> float:
     return min(cand) if cand else np.inf
 
 
-def _reallocated_shapes(previous, fresh, s, box, dim, grid_margin, s_max, max_levels, refine):
+def _reallocated_shapes(previous, fresh, x, s, box, dim, grid_margin, s_max, max_levels,
+                        level_pairs, refine):
     """Level shapes for a reallocation: keep, grow with head-room, or take ``fresh``.
 
     Every change of shape is a new program to compile, so a long run must not
@@ -818,7 +882,8 @@ def _reallocated_shapes(previous, fresh, s, box, dim, grid_margin, s_max, max_le
         if not refine or all(fresh[0][k] <= GRID_KEEP * old[0][k] for k in range(dim)):
             return old
         return fresh
-    return _level_shapes(s, box, dim, grid_margin, s_max * GRID_GROWTH, max_levels)
+    return _level_shapes(x, s, box, dim, grid_margin, s_max * GRID_GROWTH, max_levels,
+                         level_pairs)
 
 
 def brute_neighbours(x, s, box, dim: int):

@@ -35,10 +35,12 @@ def _smoothing(x, dim, rng, spread, box=BOX):
     return h0 * np.exp(rng.uniform(0, np.log(spread), n))
 
 
-def _check_against_brute(x, h, box, dim, grid=None, margin=cells.SEARCH_MARGIN):
+def _check_against_brute(x, h, box, dim, grid=None, margin=cells.SEARCH_MARGIN,
+                         level_pairs=None):
     n = x.shape[0]
     if grid is None:
-        grid = cells.allocate(x, h, box, dim, KERNEL, search_margin=margin)
+        grid = cells.allocate(x, h, box, dim, KERNEL, search_margin=margin,
+                              level_pairs=level_pairs)
     s = cells.search_radius(jnp.asarray(h), dim, KERNEL, grid.search_margin)
     nb = cells._build_jit(jnp.asarray(x), s, jnp.asarray(box), grid, dim)
     assert int(nb.error) == 0
@@ -67,12 +69,41 @@ def test_matches_brute_force(dim, kind, spread, rng):
     n = {1: 200, 2: 500, 3: 800}[dim]
     x = _positions(kind, dim, n, rng)
     h = _smoothing(x, dim, rng, spread) * (0.5 if spread > 1 else 1.0)
-    grid, _ = _check_against_brute(x, h, BOX, dim)
+    # level_pairs=0: every level the spread of h allows (the default would search
+    # these small sets on one level, test_level_count_follows_the_build_cost)
+    grid, _ = _check_against_brute(x, h, BOX, dim, level_pairs=0)
     assert grid.levels[0].n_cells > 1
     if spread > 1:
         assert grid.n_levels >= 3     # h varies 10x: nested grids
     else:
         assert grid.n_levels <= 2
+
+
+@pytest.mark.parametrize("dim", DIM)
+def test_level_count_follows_the_build_cost(dim, rng):
+    """`allocate` takes the fewest levels whose build tests <= level_pairs candidates."""
+    n = {1: 400, 2: 1500, 3: 2000}[dim]
+    x = _positions("clustered", dim, n, rng)
+    h = _smoothing(x, dim, rng, 10.0) * 0.5
+    s = cells.search_radius(h, dim, KERNEL, cells.SEARCH_MARGIN)
+    every = cells.allocate(x, h, BOX, dim, KERNEL, level_pairs=0)
+    assert every.n_levels >= 3 and every.level_pairs == 0
+    shapes = [lv.ncell for lv in every.levels]
+    cost = {k: cells.build_pairs(x, s, BOX, dim, shapes[-k:]) for k in range(1, len(shapes) + 1)}
+    # each budget at and just below each cost: the fewest levels within it (the top
+    # cells kept, the finest levels dropped), else all of them
+    for budget in sorted({c + d for c in cost.values() for d in (0, -1)}):
+        want = min([k for k, c in cost.items() if c <= budget], default=len(shapes))
+        got = cells._level_shapes(x, s, BOX, dim, cells.GRID_MARGIN, float(s.max()),
+                                  cells.MAX_LEVELS, budget)     # allocate's shapes
+        assert got == shapes[-want:], (budget, cost)
+    # allocate: a budget the single level fits in gives a plain cell list
+    one = cells.allocate(x, h, BOX, dim, KERNEL, level_pairs=cost[1])
+    assert [lv.ncell for lv in one.levels] == shapes[-1:]
+    # no level count within budget: all of them; a reallocation keeps the budget
+    assert cells.allocate(x, h, BOX, dim, KERNEL, level_pairs=1).levels == every.levels
+    again = cells.allocate(x, h * 1.5, BOX, dim, KERNEL, previous=one)
+    assert again.level_pairs == cost[1]
 
 
 @pytest.mark.parametrize("dim", [2, 3], ids=["dim=2", "dim=3"])
