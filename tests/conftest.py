@@ -110,15 +110,16 @@ def stirred(dim: int, kernel: str = "cubic_spline", seed: int = 0):
     """Initialised random, non-uniform state with random velocities, cached per session.
 
     Returns (state, params, grid); the grid has a generous search margin so the
-    h solve never outruns it, and nested levels (``level_pairs=0``: the default
-    would search these few particles on one level), so that the loop tests run
-    the multi-level tables. Tests share these to share jit compilations.
+    h solve never outruns it. Tests share these to share jit compilations. These
+    few particles get one grid level (`jaxsph.cells.LEVEL_PAIRS`): nested levels
+    would compile 4x longer; the brute-force twins of the loops run nested
+    levels too (``level_pairs=0``).
     """
     from jaxsph import integrate
 
     state, params = random_state(dim, N_STIRRED[dim], kernel, seed=seed, h_spread=3.0,
                                  v_scale=0.5)
-    grid = integrate.allocate(state, params, search_margin=1.8, level_pairs=0)
+    grid = integrate.allocate(state, params, search_margin=1.8)
     return integrate.initialise(state, params, grid), params, grid
 
 

@@ -82,11 +82,15 @@ def test_lattice_curl_of_rotation(dim, kernel):
     np.testing.assert_allclose(np.asarray(out.div_v)[inner], 0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize("levels", ["default", "nested"])
 @pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
-def test_matches_brute_force_twin(dim, kernel):
+def test_matches_brute_force_twin(dim, kernel, levels):
+    """Default: one grid level for these few particles; nested: every level h allows."""
     state, params = random_state(dim, {1: 120, 2: 300, 3: 500}[dim], kernel, seed=dim,
                                  h_spread=10.0)
-    out = density.density_loop(state, params)
+    grid = integrate.allocate(state, params, level_pairs=0 if levels == "nested" else None)
+    assert (grid.n_levels >= 2) == (levels == "nested")
+    out = density.density_loop(state, params, grid)
     assert int(out.error) == 0
     ref = density.density_loop_brute(state, params)
     for name, val in ref.items():

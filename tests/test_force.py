@@ -38,11 +38,15 @@ def test_conservation_one_evaluation(dim, kernel):
     assert bool(jnp.any(state.balsara > 0))
 
 
+@pytest.mark.parametrize("levels", ["default", "nested"])
 @pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
-def test_matches_brute_force_twin(dim, kernel):
+def test_matches_brute_force_twin(dim, kernel, levels):
+    """Default: one grid level for these few particles; nested: every level h allows."""
     state, params = _initialised_random(dim, kernel)
     ref = force.force_loop_brute(state, params)
-    out = force.force_loop(state, params, integrate.allocate(state, params))
+    grid = integrate.allocate(state, params, level_pairs=0 if levels == "nested" else None)
+    assert (grid.n_levels >= 2) == (levels == "nested")
+    out = force.force_loop(state, params, grid)
     assert int(out.error) == 0
     for name, val in ref.items():
         scale = float(jnp.max(jnp.abs(val)))
