@@ -542,7 +542,9 @@ def build(x, s, box, grid: CellGrid, dim: int) -> Neighbours:
         sources = [(lvl, cum_blocks[lvl], lv.cum_capacity)]
         sources += [(g, home_blocks[g], levels[g].home_capacity) for g in range(lvl + 1, n_lev)]
         offsets = [_stencil_offsets(levels[g].ncell, dim) for g, _, _ in sources]
-        n_cand = sum(o.shape[0] * cap for o, (_, _, cap) in zip(offsets, sources, strict=True))
+        n_cand = _row_candidates([lv_.ncell for lv_ in levels],
+                                 [lv_.cum_capacity for lv_ in levels],
+                                 [lv_.home_capacity for lv_ in levels], lvl, dim)
         pair_image = [k < dim and any(levels[g].ncell[k] < 3 for g, _, _ in sources)
                       for k in range(3)]
         n_words = -(-n_cand // 64)
@@ -732,13 +734,19 @@ def build_pairs(x, s, box, dim, shapes) -> int:
         The estimate (before the capacity head-room).
     """
     _, homes, cums = _occupancies(x, s, box, dim, shapes)
-    stencil = [_stencil_offsets(shape, dim).shape[0] for shape in shapes]
-    total = 0
-    for lvl, shape in enumerate(shapes):
-        per_row = stencil[lvl] * cums[lvl] + sum(stencil[g] * homes[g]
-                                                 for g in range(lvl + 1, len(shapes)))
-        total += int(np.prod(shape)) * homes[lvl] * per_row
-    return total
+    return sum(int(np.prod(shape)) * homes[lvl] * _row_candidates(shapes, cums, homes, lvl, dim)
+               for lvl, shape in enumerate(shapes))
+
+
+def _row_candidates(shapes, cum_slots, home_slots, lvl: int, dim: int) -> int:
+    """Return how many candidates a row of level ``lvl`` tests (host, static).
+
+    The stencil of its own grid's cumulative cells plus the stencil of each
+    coarser grid's own cells, at the given slots per cell.
+    """
+    return (_stencil_offsets(shapes[lvl], dim).shape[0] * cum_slots[lvl]
+            + sum(_stencil_offsets(shapes[g], dim).shape[0] * home_slots[g]
+                  for g in range(lvl + 1, len(shapes))))
 
 
 def _occupancies(x, s, box, dim, shapes):
