@@ -56,7 +56,11 @@ if(REFSPH_SANITIZE STREQUAL "thread")
   # The O(N^2) reference sums of the tests (naive.c) run in the calling thread on a
   # private copy of the particles: nothing there for TSan to check, and instrumented
   # they took most of the TSan suite's time (test_cell: 427 s).
-  set_source_files_properties(src/naive.c PROPERTIES COMPILE_OPTIONS "-fno-sanitize=thread")
+  set_source_files_properties(src/naive.c PROPERTIES COMPILE_OPTIONS "-fno-sanitize=thread;-O3")
+elseif(REFSPH_SANITIZE STREQUAL "address")
+  # Still instrumented, but optimised: at -O1 the O(N^2) sums were 79 % of the ASan
+  # suite's longest test (test_cell, 100 s; perf: naive_dx not inlined).
+  set_source_files_properties(src/naive.c PROPERTIES COMPILE_OPTIONS "-O3")
 endif()
 
 add_library(refsph_obj OBJECT ${REFSPH_SOURCES})
@@ -96,6 +100,9 @@ if(REFSPH_BUILD_TESTS)
     target_include_directories(${t} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src
                                ${CMAKE_CURRENT_SOURCE_DIR}/tests)
     target_link_libraries(${t} PRIVATE refsph_static)
+    if(REFSPH_SANITIZE STREQUAL "thread")
+      target_compile_definitions(${t} PRIVATE REFSPH_TEST_TSAN)   # test_util.h
+    endif()
     add_test(NAME ${t} COMMAND ${t})
     set_tests_properties(${t} PROPERTIES TIMEOUT 600)
   endforeach()

@@ -2,7 +2,7 @@
  * @file test_determinism.c
  * @brief Deterministic mode is bitwise reproducible: every field (memcmp), t and dt
  * after each of 10 steps are identical at 1, 2, 3 and 8 threads, with and without the
- * chaos scheduler. Symmetric mode, started each step from the deterministic state,
+ * chaos scheduler (under TSan: 6 steps, at 2 threads without chaos and 8 with it). Symmetric mode, started each step from the deterministic state,
  * agrees with it to 1e-12 (equations.md §6 scale).
  */
 #include <math.h>
@@ -11,7 +11,8 @@
 
 #include "test_util.h"
 
-#define NSTEPS 10
+/** Steps of each run (fewer under TSan, test_util.h); the first rebuild is step 6. */
+#define NSTEPS (TEST_UNDER_TSAN ? 6 : 10)
 /** Symmetric vs deterministic, one step from the same state. */
 #define RTOL_MODES 1e-12
 
@@ -110,31 +111,35 @@ int main(void) {
   }
   printf("reference: %zu particles, %d rebuilds in %d steps, t = %g\n", n, rebuilds, NSTEPS,
          refsph_engine_time(e));
+  CHECK(rebuilds > 0, "no rebuild in %d steps: the rebuilt cells are not compared", NSTEPS);
   refsph_engine_destroy(e);
 
-  const int threads[4] = {1, 2, 3, 8};
-  for (int ti = 0; ti < 4; ti++)
-    for (int chaos = 0; chaos < 2; chaos++) {
-      if (threads[ti] == 1 && !chaos) continue;
-      p.threads = threads[ti];
-      p.chaos = chaos;
-      p.chaos_seed = (uint64_t)(17 * ti + chaos);
-      e = test_engine(&p, &ics);
-      if (e == NULL) continue;
-      CHECK(refsph_engine_initialise(e) == REFSPH_OK, "initialise: %s", refsph_errmsg(e));
-      for (int s = 0; s <= NSTEPS; s++) {
-        if (s > 0) CHECK(refsph_engine_step(e, 0.0) == REFSPH_OK, "step: %s", refsph_errmsg(e));
-        get_state(e, cur);
-        if (memcmp(cur, ref + (size_t)s * ns, ns * sizeof *cur) != 0) {
-          size_t where;
-          const char *f = first_diff(cur, ref + (size_t)s * ns, n, &where);
-          CHECK(0, "deterministic, %d threads, chaos %d: step %d differs from 1 thread "
-                "(first in field %s, element %zu)", threads[ti], chaos, s, f, where);
-          break;
-        }
+  /* (threads, chaos) of the runs compared with the reference. */
+  static const int runs_full[][2] = {{1, 1}, {2, 0}, {2, 1}, {3, 0}, {3, 1}, {8, 0}, {8, 1}};
+  static const int runs_tsan[][2] = {{2, 0}, {8, 1}};
+  const int(*runs)[2] = TEST_UNDER_TSAN ? runs_tsan : runs_full;
+  const int nruns = TEST_UNDER_TSAN ? 2 : 7;
+  for (int r = 0; r < nruns; r++) {
+    const int threads = runs[r][0], chaos = runs[r][1];
+    p.threads = threads;
+    p.chaos = chaos;
+    p.chaos_seed = (uint64_t)(17 * threads + chaos);
+    e = test_engine(&p, &ics);
+    if (e == NULL) continue;
+    CHECK(refsph_engine_initialise(e) == REFSPH_OK, "initialise: %s", refsph_errmsg(e));
+    for (int s = 0; s <= NSTEPS; s++) {
+      if (s > 0) CHECK(refsph_engine_step(e, 0.0) == REFSPH_OK, "step: %s", refsph_errmsg(e));
+      get_state(e, cur);
+      if (memcmp(cur, ref + (size_t)s * ns, ns * sizeof *cur) != 0) {
+        size_t where;
+        const char *f = first_diff(cur, ref + (size_t)s * ns, n, &where);
+        CHECK(0, "deterministic, %d threads, chaos %d: step %d differs from 1 thread "
+              "(first in field %s, element %zu)", threads, chaos, s, f, where);
+        break;
       }
-      refsph_engine_destroy(e);
     }
+    refsph_engine_destroy(e);
+  }
 
   /* Symmetric mode, each step from the deterministic state. */
   p.mode = REFSPH_MODE_SYMMETRIC;

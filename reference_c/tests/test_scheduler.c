@@ -1,9 +1,10 @@
 /**
  * @file test_scheduler.c
  * @brief From the task dump of real steps (3D, both modes, 2 and 8 threads, with and
- * without chaos): every task of a run runs once, no task starts before all its
- * dependencies end, and no two tasks that write related cells (the same cell, or an
- * ancestor/descendant) overlap in time. Also: every task type has a name.
+ * without chaos; under TSan 2 threads without chaos and 8 with it): every task of a
+ * run runs once, no task starts before all its dependencies end, and no two tasks that
+ * write related cells (the same cell, or an ancestor/descendant) overlap in time.
+ * Also: every task type has a name.
  */
 #include <stdlib.h>
 #include <string.h>
@@ -139,6 +140,8 @@ int main(void) {
   const int threads[2] = {2, 8};
   for (int mode = 0; mode < 2; mode++)
     for (int ti = 0; ti < 2; ti++)
-      for (int chaos = 0; chaos < 2; chaos++) run(mode, threads[ti], chaos);
+      for (int chaos = 0; chaos < 2; chaos++)
+        /* Under TSan (test_util.h): 2 threads without chaos, 8 with it. */
+        if (!TEST_UNDER_TSAN || chaos == ti) run(mode, threads[ti], chaos);
   return test_finish("test_scheduler");
 }

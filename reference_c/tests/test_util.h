@@ -12,6 +12,21 @@
 
 #include "refsph.h"
 
+/**
+ * 1 in the ThreadSanitizer build (CMake defines REFSPH_TEST_TSAN there), else 0.
+ * Under TSan the engine runs about 30x slower than at -O3, and the suite's longest
+ * tests take minutes; there they run fewer repetitions of the same code paths (fewer
+ * steps, fewer thread-count/chaos combinations, one mode per far-h factor). TSan
+ * reports a race from one execution of the two accesses with no happens-before
+ * between them, so every path still runs with several workers at least once. The
+ * other builds run the full tests.
+ */
+#ifdef REFSPH_TEST_TSAN
+#define TEST_UNDER_TSAN 1
+#else
+#define TEST_UNDER_TSAN 0
+#endif
+
 /** Number of failed checks so far. */
 extern int test_failures;
 
