@@ -77,4 +77,9 @@ if(NOT DEFINED REFSPH_BUILD_TESTS OR REFSPH_BUILD_TESTS)
     add_test(NAME ${_t} COMMAND ${_t})
   endforeach()
   set_tests_properties(fuzz_io PROPERTIES TIMEOUT 120)
+  if(REFSPH_SANITIZE STREQUAL "thread")
+    # The reader is single-threaded: TSan has nothing to check there, so it only
+    # runs a few inputs per class (ASan and the plain build run the default 120).
+    set_tests_properties(fuzz_io PROPERTIES ENVIRONMENT "FUZZ_IO_ITERS=10")
+  endif()
 endif()
