@@ -2,8 +2,9 @@
  * @file test_determinism.c
  * @brief Deterministic mode is bitwise reproducible: every field (memcmp), t and dt
  * after each of 10 steps are identical at 1, 2, 3 and 8 threads, with and without the
- * chaos scheduler (under TSan: 6 steps, at 2 threads without chaos and 8 with it). Symmetric mode, started each step from the deterministic state,
- * agrees with it to 1e-12 (equations.md §6 scale).
+ * chaos scheduler (under TSan: 6 steps, at 2 threads without chaos and 8 with it).
+ * Symmetric mode, started each step from the deterministic state, agrees with it to
+ * 1e-12 (equations.md §6 scale).
  */
 #include <math.h>
 #include <stdlib.h>
@@ -118,7 +119,8 @@ int main(void) {
   static const int runs_full[][2] = {{1, 1}, {2, 0}, {2, 1}, {3, 0}, {3, 1}, {8, 0}, {8, 1}};
   static const int runs_tsan[][2] = {{2, 0}, {8, 1}};
   const int(*runs)[2] = TEST_UNDER_TSAN ? runs_tsan : runs_full;
-  const int nruns = TEST_UNDER_TSAN ? 2 : 7;
+  const int nruns = TEST_UNDER_TSAN ? (int)(sizeof runs_tsan / sizeof runs_tsan[0])
+                                    : (int)(sizeof runs_full / sizeof runs_full[0]);
   for (int r = 0; r < nruns; r++) {
     const int threads = runs[r][0], chaos = runs[r][1];
     p.threads = threads;
