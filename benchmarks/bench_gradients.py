@@ -201,6 +201,11 @@ def _machine() -> dict:
                 jax=jax.__version__, date=time.strftime("%Y-%m-%d"))
 
 
+def _seconds(t: float) -> str:
+    """Three significant figures, without an exponent for runs of 1000 s or more."""
+    return f"{t:.3g}" if t < 1000 else f"{t:.0f}"
+
+
 def markdown(rows) -> str:
     """The RESULTS.md table."""
     head = ("| dim | N | steps | forward s | gradient s | gradient / forward | "
@@ -209,7 +214,7 @@ def markdown(rows) -> str:
     lines = []
     for r in rows:
         if "skipped" in r and "t_fwd" in r:
-            lines.append(f"| {r['dim']}D | {r['N']} | {r['steps']} | {r['t_fwd']:.3g} | "
+            lines.append(f"| {r['dim']}D | {r['N']} | {r['steps']} | {_seconds(r['t_fwd'])} | "
                          f"not run: {r['skipped']} | | {r['rss_fwd_mib']:.0f} | | "
                          f"{r['xla_fwd_mib']:.0f} / {r['xla_grad_mib']:.0f} | "
                          f"{r['t_compile_fwd']:.0f} / {r['t_compile_grad']:.0f} |")
@@ -223,7 +228,8 @@ def markdown(rows) -> str:
                          "| | | | | |")
             continue
         lines.append(
-            f"| {r['dim']}D | {r['N']} | {r['steps']} | {r['t_fwd']:.3g} | {r['t_grad']:.3g} | "
+            f"| {r['dim']}D | {r['N']} | {r['steps']} | {_seconds(r['t_fwd'])} | "
+            f"{_seconds(r['t_grad'])} | "
             f"{r['ratio']:.2f} | {r['rss_fwd_mib']:.0f} | {r['rss_grad_mib']:.0f} | "
             f"{r['xla_fwd_mib']:.0f} / {r['xla_grad_mib']:.0f} | "
             f"{r['t_compile_fwd']:.0f} / {r['t_compile_grad']:.0f} |")
