@@ -58,7 +58,7 @@ def _rss_mib() -> float:
 def _state(dim: int, n: int):
     import numpy as np
 
-    from jaxsph.state import Params, State
+    from jaxsph.oracle.state import Params, State
 
     g = (np.arange(n) + 0.5) / n
     if dim == 3:
@@ -120,7 +120,8 @@ def _one(dim: int, n: int, steps: int, factor: float) -> dict:
     import jax.numpy as jnp
 
     import jaxsph  # noqa: F401  (64-bit)
-    from jaxsph import cells, gradients
+    from jaxsph import gradients
+    from jaxsph.oracle import cells
 
     state, params = _state(dim, n)
     t0 = time.perf_counter()

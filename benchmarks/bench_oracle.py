@@ -31,8 +31,8 @@ def _one(n: int, repeat: int, stir: float) -> dict:
     import numpy as np
 
     import jaxsph  # noqa: F401  (enables x64)
-    from jaxsph import integrate
-    from jaxsph.state import Params, State
+    from jaxsph.oracle import integrate
+    from jaxsph.oracle.state import Params, State
 
     g = (np.arange(n) + 0.5) / n
     x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)

@@ -13,7 +13,7 @@ Every picture comes from the tools themselves, nothing is drawn by hand:
     ``jaxsph tasks sedov_3d --threads 2`` (`jaxsph.timeline.draw` through the CLI):
     one step of the C engine, one bar per task.
 ``cells``
-    The oracle's neighbour search (`jaxsph.cells.allocate`, `jaxsph.cells.build`) on
+    The oracle's neighbour search (`jaxsph.oracle.cells.allocate`, `jaxsph.oracle.cells.build`) on
     the initial conditions of ``sedov_2d`` (one grid level) and ``sod_2d`` (two
     nested levels): particles coloured by cell, one particle's search radius, its
     stencil of cells and the neighbours its table row holds.
@@ -25,7 +25,7 @@ Every picture comes from the tools themselves, nothing is drawn by hand:
     ``jaxsph validate sod_1d --engine c`` and ``jaxsph validate sedov_2d --engine c``
     (their PNGs are copied; the ECSV tables stay in a temporary directory).
 ``kernels``
-    `jaxsph.kernels.w` and `jaxsph.kernels.dw_dr` of the cubic spline and the
+    `jaxsph.oracle.kernels.w` and `jaxsph.oracle.kernels.dw_dr` of the cubic spline and the
     Wendland C2 kernel in 3D.
 
 Everything runs on the C engine or small JAX calls: about half a minute in all.
@@ -115,7 +115,7 @@ def _neighbour_rows(state, params, grid):
     """Search radii and the table row (original indices) of every particle."""
     import jax.numpy as jnp
 
-    from jaxsph import cells
+    from jaxsph.oracle import cells
 
     s = cells.search_radius(state.h, params.dim, params.kernel, grid.search_margin)
     nb = cells.build(state.x, s, jnp.asarray(params.box), grid, params.dim)
@@ -142,7 +142,8 @@ def _stencil_patch(ax, cell, ncell, box, **kw):
 
 def _panel_one_level(ax):
     """sedov_2d: one level, the plain cell list."""
-    from jaxsph import cases, cells, kernels
+    from jaxsph import cases
+    from jaxsph.oracle import cells, kernels
 
     state, params, _ = cases.build_ics("sedov_2d")
     grid = cells.allocate(state.x, state.h, params.box, params.dim, params.kernel)
@@ -192,7 +193,8 @@ def _panel_one_level(ax):
 
 def _panel_two_levels(ax):
     """sod_2d: two nested levels at the contact x = 1."""
-    from jaxsph import cases, cells
+    from jaxsph import cases
+    from jaxsph.oracle import cells
 
     state, params, _ = cases.build_ics("sod_2d")
     grid = cells.allocate(state.x, state.h, params.box, params.dim, params.kernel)
@@ -255,7 +257,7 @@ def _panel_two_levels(ax):
 
 
 def fig_cells(out: Path) -> list[Path]:
-    """Draw the oracle's neighbour cells on two 2D cases (`jaxsph.cells`).
+    """Draw the oracle's neighbour cells on two 2D cases (`jaxsph.oracle.cells`).
 
     Parameters
     ----------
@@ -325,7 +327,7 @@ def _step_graph(state_or_arrays, params, mode: str, threads: int = 2):
 
 def _toy_1d():
     """Twelve particles in a periodic unit interval: five top cells, one per task cell."""
-    from jaxsph.state import Params
+    from jaxsph.oracle.state import Params
 
     n = 12
     x = np.zeros((n, 3))
@@ -507,7 +509,7 @@ def fig_validation(out: Path) -> list[Path]:
 
 
 def fig_kernels(out: Path) -> list[Path]:
-    """W(r, h) and dW/dr of the two kernels in 3D against r/h (`jaxsph.kernels`).
+    """W(r, h) and dW/dr of the two kernels in 3D against r/h (`jaxsph.oracle.kernels`).
 
     Parameters
     ----------
@@ -521,7 +523,7 @@ def fig_kernels(out: Path) -> list[Path]:
     """
     import jax.numpy as jnp
 
-    from jaxsph import kernels
+    from jaxsph.oracle import kernels
 
     dim, h = 3, 1.0
     q = np.linspace(0.0, 2.1, 600)

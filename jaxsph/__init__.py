@@ -17,12 +17,12 @@ jax.config.update("jax_enable_x64", True)
 __version__ = "0.1.0"
 
 _LAZY = {
-    "step": ("jaxsph.integrate", "step"),
-    "evolve": ("jaxsph.integrate", "evolve"),
-    "initialise": ("jaxsph.integrate", "initialise"),
+    "step": ("jaxsph.oracle.integrate", "step"),
+    "evolve": ("jaxsph.oracle.integrate", "evolve"),
+    "initialise": ("jaxsph.oracle.integrate", "initialise"),
     "make_case": ("jaxsph.cases", "make_case"),
-    "State": ("jaxsph.state", "State"),
-    "Params": ("jaxsph.state", "Params"),
+    "State": ("jaxsph.oracle.state", "State"),
+    "Params": ("jaxsph.oracle.state", "Params"),
 }
 
 __all__ = sorted(_LAZY)

@@ -411,7 +411,7 @@ def build_ics(name: str, size: str = "ci", units=None, **overrides):
     info : CaseInfo
         End time, sizes, units and the analytic reference parameters.
     """
-    from jaxsph.state import Params, State
+    from jaxsph.oracle.state import Params, State
 
     case = get_case(name)
     over = dict(overrides)
@@ -465,7 +465,7 @@ def build_ics(name: str, size: str = "ci", units=None, **overrides):
 def make_case(name: str, size: str = "ci", units=None, **overrides):
     """Build a case and initialise it (``interfaces.md``: ``jaxsph.make_case``).
 
-    `build_ics` followed by ``jaxsph.integrate.initialise`` (density, ghost,
+    `build_ics` followed by ``jaxsph.oracle.integrate.initialise`` (density, ghost,
     force and time step at t = 0, ``docs/conventions.md``).
 
     Parameters
@@ -486,7 +486,7 @@ def make_case(name: str, size: str = "ci", units=None, **overrides):
     params : Params
         The case's run parameters.
     """
-    from jaxsph.integrate import initialise
+    from jaxsph.oracle.integrate import initialise
 
     state, params, _ = build_ics(name, size=size, units=units, **overrides)
     return initialise(state, params), params

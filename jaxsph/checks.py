@@ -55,7 +55,7 @@ def fmt(value) -> str:
 def kernel_gamma(dim: int, kernel: str) -> float:
     """Return gamma_K = H/h for a kernel in ``dim`` dimensions (equations.md §1).
 
-    Same signature and values as ``jaxsph.kernels.kernel_gamma`` (a test compares
+    Same signature and values as ``jaxsph.oracle.kernels.kernel_gamma`` (a test compares
     them); kept here so that the checks need no JAX.
 
     Parameters

@@ -44,7 +44,7 @@ def _parse_set(items) -> dict:
 def _load_input(args):
     """(state, params, info) from a case name or an IC file."""
     from jaxsph import cases, io
-    from jaxsph.state import Params
+    from jaxsph.oracle.state import Params
 
     overrides = _parse_set(getattr(args, "set", None))
     if getattr(args, "ics", None):

@@ -129,7 +129,7 @@ def _worst(diffs: dict, rtol: float):
 
 def neighbours_of(fields: dict, params, index: int, limit: int = 64) -> list[int]:
     """Ids of the particles within max(H_i, H_j) of particle ``index`` (brute force)."""
-    from jaxsph import kernels
+    from jaxsph.oracle import kernels
 
     x = np.asarray(fields["x"])
     h = np.asarray(fields["h"])
@@ -145,7 +145,7 @@ def neighbours_of(fields: dict, params, index: int, limit: int = 64) -> list[int
 
 def _oracle_phases(state, params, dt):
     """Return the oracle's state after each phase of one step."""
-    from jaxsph import integrate
+    from jaxsph.oracle import integrate
 
     grid = integrate.allocate(state, params)
     half = integrate.kick1(state, dt)
@@ -220,7 +220,7 @@ def localise(state, params, dt, engine, rtol: float) -> dict | None:
 
 def _without(state, names):
     """Return the state's fields minus ``names`` (for a partial set_state)."""
-    from jaxsph.state import PARTICLE_FIELDS
+    from jaxsph.oracle.state import PARTICLE_FIELDS
 
     out = {k: np.asarray(getattr(state, k)) for k in PARTICLE_FIELDS if k not in names}
     if "t" not in names:
@@ -273,7 +273,8 @@ def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "sym
     -------
     CrosscheckReport
     """
-    from jaxsph import engine_c, integrate
+    from jaxsph import engine_c
+    from jaxsph.oracle import integrate
 
     if steps is None and t_end is None:
         raise ValueError("give steps or t_end")
@@ -304,7 +305,7 @@ def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "sym
 
 def _lockstep(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar):
     """Before every step the C engine takes the oracle's state; stop at the first failure."""
-    from jaxsph import integrate
+    from jaxsph.oracle import integrate
 
     k, grid = 0, None
     while k < max_steps and (t_end is None or float(oracle.t) < t_end):
@@ -344,7 +345,7 @@ def _free_run(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar)
     which hand back every step's fields; the C engine then takes those steps one
     by one, each compared with the oracle's record of the same step.
     """
-    from jaxsph import integrate
+    from jaxsph.oracle import integrate
 
     ids = np.asarray(oracle.id)
     fields = tuple(f for f in COMPARED_FIELDS if f != "dt") + ("dt",)

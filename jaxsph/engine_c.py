@@ -2,7 +2,7 @@
 
 The engine implements the same equations as the JAX oracle (``docs/conventions.md``)
 on a cell grid with tasks, dependencies and conflicts (``engine-c.md``). This module
-finds the library, converts a `jaxsph.state.State` and `jaxsph.state.Params` to the C
+finds the library, converts a `jaxsph.oracle.state.State` and `jaxsph.oracle.state.Params` to the C
 API of ``reference_c/include/refsph.h``, and reads every field back as numpy arrays
 in the state's particle order::
 
@@ -35,7 +35,7 @@ import numpy as np
 OK, EINVAL, ENOMEM, EIO, ETHREAD, ENOCONV = range(6)
 #: Interaction modes by name (refsph.h enum refsph_mode).
 MODES = {"symmetric": 0, "deterministic": 1}
-#: Kernels by name (refsph.h enum refsph_kernel; jaxsph.state.KERNELS spelling).
+#: Kernels by name (refsph.h enum refsph_kernel; jaxsph.oracle.state.KERNELS spelling).
 KERNELS = {"cubic_spline": 0, "wendland_c2": 1}
 #: Particle fields the engine stores (conventions.md spelling) and their components.
 FIELDS = ("id", "x", "v", "m", "h", "u", "rho", "rho_dh", "wcount", "wcount_dh", "div_v",
@@ -231,12 +231,12 @@ class Engine:
     Parameters
     ----------
     state_or_arrays : State or mapping
-        A `jaxsph.state.State`, or a mapping with ``x`` (N, 3), ``v`` (N, 3), ``m``,
+        A `jaxsph.oracle.state.State`, or a mapping with ``x`` (N, 3), ``v`` (N, 3), ``m``,
         ``h``, ``u`` (N,) and optionally ``id`` (N,) (``0 .. N-1`` when missing) and
         ``t``. Only these are used to create the engine; derived fields start at 0
         (call `initialise`, or `set_state` to give the engine a full state).
     params : Params or mapping
-        Run parameters (`jaxsph.state.Params` names; ``kernel`` by name).
+        Run parameters (`jaxsph.oracle.state.Params` names; ``kernel`` by name).
     threads : int
         Threads, the calling one included.
     mode : {"symmetric", "deterministic"}
@@ -443,8 +443,8 @@ class Engine:
         return out
 
     def state(self):
-        """Return the engine's state as a `jaxsph.state.State` (every field, t and dt)."""
-        from jaxsph.state import DERIVED_FIELDS, State
+        """Return the engine's state as a `jaxsph.oracle.state.State` (every field, t and dt)."""
+        from jaxsph.oracle.state import DERIVED_FIELDS, State
 
         f = self.fields()
         derived = {k: f[k] for k in DERIVED_FIELDS}
@@ -460,7 +460,7 @@ class Engine:
         Parameters
         ----------
         state : State or mapping
-            Fields by name (a `jaxsph.state.State`, or the dict of `fields`); ``id`` is
+            Fields by name (a `jaxsph.oracle.state.State`, or the dict of `fields`); ``id`` is
             set first, then the others; derived fields that are missing keep their values.
         """
         for name in FIELDS:

@@ -1,6 +1,6 @@
 """The differentiable oracle: gradients through the h solve, many steps, parameters, ensembles.
 
-Everything here composes the pure, fixed-capacity pieces of `jaxsph.integrate`
+Everything here composes the pure, fixed-capacity pieces of `jaxsph.oracle.integrate`
 (`initialise_fixed`, `step_fixed`) so that ``jax.grad``, ``jax.jvp``,
 ``jax.vmap`` and ``jax.jit`` apply to a whole run. ``docs/gradients.md`` is the
 user's guide; the choices are:
@@ -65,8 +65,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsph import cases, cells, density, integrate
-from jaxsph.state import ErrorCode, Params, State
+from jaxsph import cases
+from jaxsph.oracle import cells, density, integrate
+from jaxsph.oracle.state import ErrorCode, Params, State
 
 #: `cells.allocate` settings for differentiated runs: a wider search radius (the
 #: h solve rarely needs the in-step rebuild) and more capacity head-room.

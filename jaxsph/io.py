@@ -639,7 +639,7 @@ def read_ics(path, kernel: str = "cubic_spline"):
         ``box`` (numpy (3,)), ``dim`` (int), ``units`` (`UnitSystem`, the five
         cgs units), ``time`` (float), ``code`` (``/Header Code``, "" if absent).
     """
-    from jaxsph.state import State
+    from jaxsph.oracle.state import State
 
     with _open(path) as f:
         hdr = _read_header(path, f)
@@ -665,7 +665,7 @@ def _params_from(parameters: dict):
     """Rebuild `Params` from a ``/Parameters`` group written by `write_snapshot`."""
     import dataclasses
 
-    from jaxsph.state import Params
+    from jaxsph.oracle.state import Params
 
     kwargs = {}
     for fld in dataclasses.fields(Params):
@@ -719,7 +719,7 @@ def read_snapshot(path):
     """
     import jax.numpy as jnp
 
-    from jaxsph.state import State
+    from jaxsph.oracle.state import State
 
     with _open(path) as f:
         hdr = _read_header(path, f)

@@ -1,7 +1,7 @@
 """Run a state to an end time (or for a number of steps) on either engine.
 
 The one driver behind ``jaxsph run`` and ``jaxsph validate``: it initialises the
-state, steps it with the oracle (`jaxsph.integrate`) or the C engine
+state, steps it with the oracle (`jaxsph.oracle.integrate`) or the C engine
 (`jaxsph.engine_c`), writes snapshots at evenly spaced times (the first at the
 start, the last at the end, ``interfaces.md``), shows a progress bar, and
 reports the conserved totals' drift (`jaxsph.diagnostics`).
@@ -71,7 +71,7 @@ class _JaxStepper:
     """The oracle behind the common stepping interface."""
 
     def __init__(self, state, params):
-        from jaxsph import integrate
+        from jaxsph.oracle import integrate
 
         self.integrate = integrate
         self.params = params

@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from jaxsph.compilation import release_compiled_programs  # noqa: E402
-from jaxsph.state import KERNELS, Params, State  # noqa: E402
+from jaxsph.oracle.state import KERNELS, Params, State  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -111,11 +111,11 @@ def stirred(dim: int, kernel: str = "cubic_spline", seed: int = 0):
 
     Returns (state, params, grid); the grid has a generous search margin so the
     h solve never outruns it. Tests share these to share jit compilations. These
-    few particles get one grid level (`jaxsph.cells.LEVEL_PAIRS`): nested levels
+    few particles get one grid level (`jaxsph.oracle.cells.LEVEL_PAIRS`): nested levels
     would compile 4x longer; the brute-force twins of the loops run nested
     levels too (``level_pairs=0``).
     """
-    from jaxsph import integrate
+    from jaxsph.oracle import integrate
 
     state, params = random_state(dim, N_STIRRED[dim], kernel, seed=seed, h_spread=3.0,
                                  v_scale=0.5)

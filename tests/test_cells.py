@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from conftest import DIM, ETA, lattice
 
-from jaxsph import cells, integrate
-from jaxsph.state import ErrorCode, Params, State
+from jaxsph.oracle import cells, integrate
+from jaxsph.oracle.state import ErrorCode, Params, State
 
 KERNEL = "cubic_spline"
 BOX = np.array([1.0, 0.8, 0.6])

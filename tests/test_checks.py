@@ -157,10 +157,10 @@ def test_kernel_gamma_values():
 
 
 def test_kernel_gamma_matches_kernels_module():
-    kernels = pytest.importorskip("jaxsph.kernels", reason="jaxsph.kernels not written yet")
+    kernels = pytest.importorskip("jaxsph.oracle.kernels", reason="jaxsph.oracle.kernels not written yet")
     fn = getattr(kernels, "kernel_gamma", None)
     if fn is None:
-        pytest.skip("jaxsph.kernels has no kernel_gamma")
+        pytest.skip("jaxsph.oracle.kernels has no kernel_gamma")
     for kernel in checks.KERNELS:
         for dim in (1, 2, 3):
             assert float(fn(dim, kernel)) == checks.kernel_gamma(dim, kernel), (dim, kernel)

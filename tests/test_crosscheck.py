@@ -17,7 +17,7 @@ import pytest
 
 from jaxsph import cases, crosscheck, engine_c, io
 from jaxsph.compare import RTOL_LOCKSTEP
-from jaxsph.state import State
+from jaxsph.oracle.state import State
 
 REPO = Path(__file__).resolve().parent.parent
 LOCKSTEP_STEPS = 5  # issue 4: "lockstep cross-checks of >= 5 steps on all six cases"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import DIM, DIM_KERNEL_LOOPS, ETA, lattice_state, random_state
 
-from jaxsph import density, integrate, kernels
+from jaxsph.oracle import density, integrate, kernels
 
 #: A lattice sum of the kernel is not its integral: on a simple cubic lattice at
 #: eta = 1.2348 the measured |rho - 1| is 1.5e-4 / 1.9e-3 / 4.0e-3 (cubic spline,

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from jaxsph import engine_c
-from jaxsph.state import Params, State
+from jaxsph.oracle.state import Params, State
 
 REPO = Path(__file__).resolve().parent.parent
 BUILD = REPO / "build" / "pytest-c"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import DIM, DIM_KERNEL_LOOPS, lattice_state, stirred
 
-from jaxsph import cells, force, integrate
+from jaxsph.oracle import cells, force, integrate
 
 #: equations.md §4: momentum pairwise; round-off of the row sums only.
 RTOL_MOMENTUM = 1e-13
@@ -82,7 +82,7 @@ def test_pair_term_is_antisymmetric(dim):
     x = state.x
     n = x.shape[0]
     dx = cells.minimum_image(x[:, None, :] - x[None, :, :], params.box, dim)
-    from jaxsph import iact
+    from jaxsph.oracle import iact
 
     r, inv_r = iact.safe_norm(dx)
     dv = state.v[:, None, :] - state.v[None, :, :]

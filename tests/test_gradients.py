@@ -25,8 +25,9 @@ import numpy as np
 import pytest
 from conftest import ETA, lattice
 
-from jaxsph import cases, cells, density, gradients, integrate, kernels
-from jaxsph.state import Params, State
+from jaxsph import cases, gradients
+from jaxsph.oracle import cells, density, integrate, kernels
+from jaxsph.oracle.state import Params, State
 
 #: One xdist worker for the whole file (with ``--dist loadgroup``): its tests share
 #: compiled programs (the probe per dimension, the 100-step Sod programs), which are

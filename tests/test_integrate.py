@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from conftest import DIM, lattice_state, stirred
 
-from jaxsph import integrate, kernels
-from jaxsph.state import ErrorCode, Params, State
+from jaxsph.oracle import integrate, kernels
+from jaxsph.oracle.state import ErrorCode, Params, State
 
 #: Momentum: pairwise conservation plus round-off of one step's sums and kicks.
 RTOL_MOMENTUM = 1e-13

@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from jaxsph import cases, io, units  # noqa: E402
-from jaxsph.state import DERIVED_FIELDS, PARTICLE_FIELDS, Params, State  # noqa: E402
+from jaxsph.oracle.state import DERIVED_FIELDS, PARTICLE_FIELDS, Params, State  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: swiftsimio rounds each unit to 5 significant figures (metadata/unit/unit_types.py).

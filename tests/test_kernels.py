@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import DIM, DIM_KERNEL, ETA, lattice_state
 
-from jaxsph import density, kernels
+from jaxsph.oracle import density, kernels
 
 #: Quadrature of a piecewise polynomial with Gauss-Legendre: exact up to round-off.
 RTOL_NORM = 1e-12  # equations.md §1

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from conftest import random_state
 
-from jaxsph import engine_c, integrate
-from jaxsph.state import PARTICLE_FIELDS
+from jaxsph import engine_c
+from jaxsph.oracle import integrate
+from jaxsph.oracle.state import PARTICLE_FIELDS
 
 RTOL_LOCKSTEP = 1e-10  # equations.md §6
 SIZES = {1: 64, 2: 200, 3: 400}

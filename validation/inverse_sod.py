@@ -61,7 +61,8 @@ def build_problem(n: int, steps: int, bins: int, start: float):
     import jax
     import jax.numpy as jnp
 
-    from jaxsph import gradients, kernels
+    from jaxsph import gradients
+    from jaxsph.oracle import kernels
 
     build = gradients.case_builder("sod_1d", n=n, h_tolerance=1e-13)
     state, params = build(P_L=start)

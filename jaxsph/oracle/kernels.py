@@ -20,7 +20,7 @@ import math
 
 import jax.numpy as jnp
 
-from jaxsph.state import KERNELS
+from jaxsph.oracle.state import KERNELS
 
 __all__ = ["KERNELS", "kernel_gamma", "kernel_constant", "neighbour_number", "w", "dw_dr",
            "dw_dh", "w_dw_dr", "w0", "UNIT_BALL_VOLUME"]

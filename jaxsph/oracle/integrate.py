@@ -29,9 +29,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsph import cells, checks, density, force, hydro, kernels
+from jaxsph import checks
 from jaxsph.compilation import release_compiled_programs, sized_jit
-from jaxsph.state import ErrorCode, Params, State
+from jaxsph.oracle import cells, density, force, hydro, kernels
+from jaxsph.oracle.state import ErrorCode, Params, State
 
 #: How often a driver reallocates and redoes one call before giving up.
 MAX_REDO = 8
@@ -471,7 +472,7 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
     x, h = _host(state.x), _host(state.h)
     if x is None:
         raise TypeError("capacities cannot be measured under jax.jit: pass grid= "
-                        "(from jaxsph.integrate.allocate(state, params)) to the jitted call")
+                        "(from jaxsph.oracle.integrate.allocate(state, params)) to the jitted call")
     margin = kwargs.pop("search_margin", cells.SEARCH_MARGIN)
     factor = kwargs.get("capacity_factor", cells.CAPACITY_FACTOR)
     s_min_grid = 0.0
@@ -670,7 +671,7 @@ def _step_dt(state: State, dt):
     if dt is None:
         val = _host(state.dt)
         if val is not None and not np.isfinite(val):
-            raise ValueError("state.dt is not set: call jaxsph.integrate.initialise first, "
+            raise ValueError("state.dt is not set: call jaxsph.oracle.integrate.initialise first, "
                              "or pass dt")
         return jax.lax.stop_gradient(state.dt)
     return jnp.asarray(dt, jnp.float64)

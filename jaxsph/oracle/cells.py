@@ -62,9 +62,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.ad_checkpoint import checkpoint_name
 
-from jaxsph import kernels
 from jaxsph.compilation import sized_jit
-from jaxsph.state import ErrorCode
+from jaxsph.oracle import kernels
+from jaxsph.oracle.state import ErrorCode
 
 #: Relative slack on the squared search radius: a pair within 1e-9 of the edge is
 #: kept, so rounding in shifted positions can never drop a needed pair.

@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from jaxsph import kernels
+from jaxsph.oracle import kernels
 
 
 class DensityTerms(NamedTuple):

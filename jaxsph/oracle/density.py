@@ -25,8 +25,8 @@ import jax
 import jax.numpy as jnp
 from jax.ad_checkpoint import checkpoint_name
 
-from jaxsph import cells, hydro, iact, kernels
-from jaxsph.state import ErrorCode, Params, State
+from jaxsph.oracle import cells, hydro, iact, kernels
+from jaxsph.oracle.state import ErrorCode, Params, State
 
 
 class PairGeometry(NamedTuple):

@@ -15,9 +15,9 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from jaxsph import cells, hydro, iact, kernels
-from jaxsph.density import Pairs, _unpermute, brute_pairs, pair_geometry, rowwise
-from jaxsph.state import Params, State
+from jaxsph.oracle import cells, hydro, iact, kernels
+from jaxsph.oracle.density import Pairs, _unpermute, brute_pairs, pair_geometry, rowwise
+from jaxsph.oracle.state import Params, State
 
 #: Particle quantities the pair term reads from the neighbour, in gather order.
 FORCE_FIELDS = ("h", "m", "rho", "pressure", "soundspeed", "f_gradh", "balsara")
