@@ -31,7 +31,7 @@ def _one(n: int, repeat: int, stir: float) -> dict:
     import numpy as np
 
     import jaxsph  # noqa: F401  (enables x64)
-    from jaxsph.oracle import integrate
+    from jaxsph import driver
     from jaxsph.oracle.state import Params, State
 
     g = (np.arange(n) + 0.5) / n
@@ -44,19 +44,19 @@ def _one(n: int, repeat: int, stir: float) -> dict:
                               h=np.full(n_part, 1.2348 / n), u=u)
     params = Params(dim=3)
     t0 = time.perf_counter()
-    state = integrate.initialise(state, params)
+    state = driver.initialise(state, params)
     t_init = time.perf_counter() - t0
-    grid = integrate.allocate(state, params)
+    grid = driver.allocate(state, params)
     dt = state.dt
     t0 = time.perf_counter()
-    new, diag = integrate._step_jit(state, params, dt, grid)
+    new, diag = driver.step_jit(state, params, dt, grid)
     jax.block_until_ready(new)
     t_first = time.perf_counter() - t0
     assert int(diag.error) == 0, int(diag.error)
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        new, diag = integrate._step_jit(state, params, dt, grid)
+        new, diag = driver.step_jit(state, params, dt, grid)
         jax.block_until_ready(new)
         times.append(time.perf_counter() - t0)
     return dict(n=n, N=n_part, s_per_step=float(np.median(times)), t_min=float(min(times)),

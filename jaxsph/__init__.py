@@ -1,9 +1,11 @@
 """jaxsph: a reference and cross-check suite for smoothed particle hydrodynamics.
 
-The JAX oracle (``kernels``, ``cells``, ``density``, ``force``, ``integrate``) runs
-SWIFT's Minimal SPH in double precision; ``engine_c`` drives the C task engine;
+The JAX oracle runs SWIFT's Minimal SPH in double precision: its physics is
+``jaxsph.oracle`` (pure, jit-able functions: kernels, cells, pairs, density,
+ghost, force, integrate), its host driver ``jaxsph.driver`` (capacities,
+overflow repair, runs to a time). ``engine_c`` drives the C task engine;
 ``validate`` and ``crosscheck`` compare them with each other and with the exact
-Sod and Sedov solutions of ``analytic``.
+Sod and Sedov solutions of ``analytic``; ``gradients`` differentiates whole runs.
 
 Importing the package enables JAX's 64-bit mode: the oracle is float64 only.
 """
@@ -17,10 +19,11 @@ jax.config.update("jax_enable_x64", True)
 __version__ = "0.1.0"
 
 _LAZY = {
-    "step": ("jaxsph.oracle.integrate", "step"),
-    "evolve": ("jaxsph.oracle.integrate", "evolve"),
-    "initialise": ("jaxsph.oracle.integrate", "initialise"),
+    "step": ("jaxsph.driver", "step"),
+    "evolve": ("jaxsph.driver", "evolve"),
+    "initialise": ("jaxsph.driver", "initialise"),
     "make_case": ("jaxsph.cases", "make_case"),
+    "run": ("jaxsph.driver", "run"),
     "State": ("jaxsph.oracle.state", "State"),
     "Params": ("jaxsph.oracle.state", "Params"),
 }

@@ -23,12 +23,13 @@ import numpy as np
 
 from jaxsph import checks
 from jaxsph import units as units_mod
+from jaxsph.oracle.state import PARAM_DEFAULTS
 from jaxsph.units import CGS, UnitSystem
 
-GAMMA = 5.0 / 3.0
-ETA = 1.2348
-CFL = 0.1
-ALPHA = 0.8
+GAMMA = PARAM_DEFAULTS["gamma"]
+ETA = PARAM_DEFAULTS["eta"]
+CFL = PARAM_DEFAULTS["cfl"]
+ALPHA = PARAM_DEFAULTS["alpha"]
 
 #: Sedov xi0 with R(t) = xi0 (E t^2 / rho0)^(1/(d+2)) for gamma = 5/3 (1D: E is the
 #: total over both sides), ``../shared/research/validation.md`` §2.3.
@@ -465,7 +466,7 @@ def build_ics(name: str, size: str = "ci", units=None, **overrides):
 def make_case(name: str, size: str = "ci", units=None, **overrides):
     """Build a case and initialise it (``interfaces.md``: ``jaxsph.make_case``).
 
-    `build_ics` followed by ``jaxsph.oracle.integrate.initialise`` (density, ghost,
+    `build_ics` followed by ``jaxsph.driver.initialise`` (density, ghost,
     force and time step at t = 0, ``docs/conventions.md``).
 
     Parameters
@@ -486,7 +487,7 @@ def make_case(name: str, size: str = "ci", units=None, **overrides):
     params : Params
         The case's run parameters.
     """
-    from jaxsph.oracle.integrate import initialise
+    from jaxsph.driver import initialise
 
     state, params, _ = build_ics(name, size=size, units=units, **overrides)
     return initialise(state, params), params

@@ -9,18 +9,10 @@ the C engine prints the same words. Vector components are named ``x[0]`` ...
 
 from __future__ import annotations
 
-import math
-
+import jax
 import numpy as np
 
-KERNELS = ("cubic_spline", "wendland_c2")
-
-#: gamma_K = H/h per kernel and dimension, equations.md §1 (exact square roots;
-#: SWIFT's float literals are these rounded to 7 digits).
-KERNEL_GAMMA: dict[str, tuple[float, float, float]] = {
-    "cubic_spline": (math.sqrt(3.0), math.sqrt(98.0 / 31.0), math.sqrt(10.0 / 3.0)),
-    "wendland_c2": (math.sqrt(21.0 / 8.0), math.sqrt(18.0 / 5.0), math.sqrt(15.0 / 4.0)),
-}
+from jaxsph.oracle.kernels import KERNELS, kernel_gamma
 
 _AXES = ("x", "y", "z")
 _FIX_DTYPE = ("convert with np.asarray(..., dtype=np.float64) and enable 64-bit JAX "
@@ -50,29 +42,6 @@ def fmt(value) -> str:
     if val.is_integer() and abs(val) < 1e16:
         return str(int(val))
     return repr(val)
-
-
-def kernel_gamma(dim: int, kernel: str) -> float:
-    """Return gamma_K = H/h for a kernel in ``dim`` dimensions (equations.md §1).
-
-    Same signature and values as ``jaxsph.oracle.kernels.kernel_gamma`` (a test compares
-    them); kept here so that the checks need no JAX.
-
-    Parameters
-    ----------
-    dim : int
-        1, 2 or 3.
-    kernel : str
-        One of `KERNELS`.
-
-    Returns
-    -------
-    float
-        The ratio of the kernel's support radius to the smoothing length.
-    """
-    check_kernel(kernel)
-    check_dim(dim)
-    return KERNEL_GAMMA[kernel][dim - 1]
 
 
 def check_dim(dim) -> int:
@@ -115,10 +84,6 @@ def check_box(box) -> np.ndarray:
 
 def is_concrete(*arrays) -> bool:
     """Whether all arrays hold values (not JAX tracers), so that values can be checked."""
-    try:
-        import jax
-    except ImportError:  # pragma: no cover - jax is a dependency
-        return True
     return not any(isinstance(a, jax.core.Tracer) for a in arrays)
 
 
@@ -167,8 +132,19 @@ def check_particles(x, v, m, h, u, ids, box, dim, kernel: str = "cubic_spline") 
     dim = check_dim(dim)
     check_kernel(kernel)
     box = check_box(box)
-    arrays = {k: np.asarray(a) for k, a in
-              (("x", x), ("v", v), ("m", m), ("h", h), ("u", u), ("id", ids))}
+    arrays = _checked_arrays(x=x, v=v, m=m, h=h, u=u, id=ids)
+    ids = arrays["id"]
+    _check_finite(arrays, ids)
+    _check_signs(arrays, ids)
+    _check_inactive_axes(arrays, ids, dim)
+    _check_in_box(arrays["x"], ids, box, dim)
+    _check_search_radius(arrays["h"], ids, box, dim, kernel)
+    _check_unique(ids)
+
+
+def _checked_arrays(**fields) -> dict[str, np.ndarray]:
+    """Return the fields as numpy arrays after checking their shapes, dtypes and N > 0."""
+    arrays = {k: np.asarray(a) for k, a in fields.items()}
     xa = arrays["x"]
     if xa.ndim != 2 or xa.shape[1:] != (3,):
         raise InputError(f"x has shape {xa.shape}, must be (N, 3)", field="x")
@@ -178,8 +154,10 @@ def check_particles(x, v, m, h, u, ids, box, dim, kernel: str = "cubic_spline") 
         _shape_dtype(name, arr, shape, float_field=(name != "id"))
     if n == 0:
         raise InputError("no particles (N = 0), need at least one", field="x")
-    ids = arrays["id"]
+    return arrays
 
+
+def _check_finite(arrays: dict, ids: np.ndarray) -> None:
     for name in ("x", "v", "m", "h", "u"):
         arr = arrays[name]
         bad = ~np.isfinite(arr)
@@ -193,6 +171,8 @@ def check_particles(x, v, m, h, u, ids, box, dim, kernel: str = "cubic_spline") 
             raise InputError(f"{name} of particle {ids[i]} is {fmt(arr[i])}, must be finite",
                              field=name, particle_id=int(ids[i]))
 
+
+def _check_signs(arrays: dict, ids: np.ndarray) -> None:
     for name, bad, rule in (("m", arrays["m"] <= 0, "> 0"), ("h", arrays["h"] <= 0, "> 0"),
                             ("u", arrays["u"] < 0, ">= 0")):
         if bad.any():
@@ -204,6 +184,8 @@ def check_particles(x, v, m, h, u, ids, box, dim, kernel: str = "cubic_spline") 
         raise InputError(f"id of particle {ids[i]} is {ids[i]}, must be >= 0", field="id",
                          particle_id=int(ids[i]))
 
+
+def _check_inactive_axes(arrays: dict, ids: np.ndarray, dim: int) -> None:
     for name in ("x", "v"):
         arr = arrays[name]
         bad = arr[:, dim:] != 0
@@ -214,7 +196,8 @@ def check_particles(x, v, m, h, u, ids, box, dim, kernel: str = "cubic_spline") 
             raise InputError(f"Dimension is {dim} but particle {ids[i]} has {comp} = "
                              f"{fmt(arr[i, k])}, must be 0", field=name, particle_id=int(ids[i]))
 
-    xa = arrays["x"]
+
+def _check_in_box(xa: np.ndarray, ids: np.ndarray, box: np.ndarray, dim: int) -> None:
     for k in range(dim):
         bad = (xa[:, k] < 0) | (xa[:, k] >= box[k])
         if bad.any():
@@ -222,17 +205,22 @@ def check_particles(x, v, m, h, u, ids, box, dim, kernel: str = "cubic_spline") 
             raise InputError(f"x[{k}] of particle {ids[i]} is {fmt(xa[i, k])}, must be in "
                              f"[0, {fmt(box[k])})", field="x", particle_id=int(ids[i]))
 
-    gamma_k = KERNEL_GAMMA[kernel][dim - 1]
+
+def _check_search_radius(h: np.ndarray, ids: np.ndarray, box: np.ndarray, dim: int,
+                         kernel: str) -> None:
+    gamma_k = kernel_gamma(dim, kernel)
     half = float(np.min(box[:dim])) / 2.0
     k_min = int(np.argmin(box[:dim]))
-    bad = gamma_k * arrays["h"] >= half
+    bad = gamma_k * h >= half
     if bad.any():
         i = _first(bad)
-        raise InputError(f"h of particle {ids[i]} is {fmt(arrays['h'][i])}, must be < "
+        raise InputError(f"h of particle {ids[i]} is {fmt(h[i])}, must be < "
                          f"{half / gamma_k:.6g} (search radius gamma_K h = "
-                         f"{gamma_k * arrays['h'][i]:.6g} must be < L/2 = {fmt(half)} on axis "
+                         f"{gamma_k * h[i]:.6g} must be < L/2 = {fmt(half)} on axis "
                          f"{_AXES[k_min]})", field="h", particle_id=int(ids[i]))
 
+
+def _check_unique(ids: np.ndarray) -> None:
     uniq, counts = np.unique(ids, return_counts=True)
     if (counts > 1).any():
         dup = uniq[_first(counts > 1)]

@@ -42,7 +42,11 @@ def _parse_set(items) -> dict:
 
 
 def _load_input(args):
-    """(state, params, info) from a case name or an IC file."""
+    """Return ``(state, params, info, meta)`` from a case name or an IC file.
+
+    ``info`` is the case's `CaseInfo` (``None`` for an IC file); ``meta`` holds at
+    least ``units`` (the IC file's metadata, or the case's units).
+    """
     from jaxsph import cases, io
     from jaxsph.oracle.state import Params
 
@@ -159,26 +163,36 @@ def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of every sub-command."""
     p = _Parser(prog="jaxsph", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for add in (_add_cases, _add_ics, _add_run, _add_crosscheck, _add_validate, _add_tasks):
+        add(sub)
+    return p
 
-    def add_input(sp, ics=True):
-        sp.add_argument("case", nargs="?", help="built-in case (see `jaxsph cases`)")
-        if ics:
-            sp.add_argument("--ics", metavar="FILE", help="SWIFT-format initial conditions")
-        sp.add_argument("--size", choices=("ci", "full"), default="ci", help="case size")
-        sp.add_argument("--units", choices=("ism",), default=None,
-                        help="state the case in physical units (sedov_3d)")
-        sp.add_argument("--set", action="append", metavar="NAME=VALUE",
-                        help="override a run parameter (repeatable)")
 
-    def add_engine_opts(sp):
-        sp.add_argument("--threads", type=int, default=1, help="C engine threads")
-        sp.add_argument("--mode", choices=("symmetric", "deterministic"),
-                        default="symmetric", help="C engine interaction mode")
-        sp.add_argument("--quiet", action="store_true", help="no progress bar")
+def _add_input(sp):
+    """Add the input arguments: a CASE (or ``--ics FILE``), its size, units, overrides."""
+    sp.add_argument("case", nargs="?", help="built-in case (see `jaxsph cases`)")
+    sp.add_argument("--ics", metavar="FILE", help="SWIFT-format initial conditions")
+    sp.add_argument("--size", choices=("ci", "full"), default="ci", help="case size")
+    sp.add_argument("--units", choices=("ism",), default=None,
+                    help="state the case in physical units (sedov_3d)")
+    sp.add_argument("--set", action="append", metavar="NAME=VALUE",
+                    help="override a run parameter (repeatable)")
 
+
+def _add_engine_opts(sp):
+    """Add the C engine's options and ``--quiet``."""
+    sp.add_argument("--threads", type=int, default=1, help="C engine threads")
+    sp.add_argument("--mode", choices=("symmetric", "deterministic"),
+                    default="symmetric", help="C engine interaction mode")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_cases(sub):
     sp = sub.add_parser("cases", help="list built-in cases, sizes, end times")
     sp.set_defaults(func=cmd_cases)
 
+
+def _add_ics(sub):
     sp = sub.add_parser("ics", help="write SWIFT-format initial conditions")
     sp.add_argument("case")
     sp.add_argument("--size", choices=("ci", "full"), default="ci")
@@ -186,10 +200,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("-o", "--output", metavar="FILE")
     sp.set_defaults(func=cmd_ics)
 
+
+def _add_run(sub):
     sp = sub.add_parser("run", help="run a case or IC file, writing snapshots")
-    add_input(sp)
+    _add_input(sp)
     sp.add_argument("--engine", choices=("jax", "c"), default="jax")
-    add_engine_opts(sp)
+    _add_engine_opts(sp)
     g = sp.add_mutually_exclusive_group()
     g.add_argument("--t-end", type=float, default=None, help="end time")
     g.add_argument("--steps", type=int, default=None, help="number of steps")
@@ -198,9 +214,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("-o", "--output", default="out", metavar="DIR")
     sp.set_defaults(func=cmd_run)
 
+
+def _add_crosscheck(sub):
     sp = sub.add_parser("crosscheck", help="C engine against the oracle, step by step")
-    add_input(sp)
-    add_engine_opts(sp)
+    _add_input(sp)
+    _add_engine_opts(sp)
     sp.add_argument("--steps", type=int, default=None,
                     help="steps to compare (default 5, or all steps to --t-end)")
     sp.add_argument("--t-end", type=float, default=None, help="run to this time")
@@ -214,6 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--report", metavar="FILE.json")
     sp.set_defaults(func=cmd_crosscheck)
 
+
+def _add_validate(sub):
     sp = sub.add_parser("validate", help="run a case and check it against the exact solution")
     sp.add_argument("case", nargs="?")
     sp.add_argument("--all", action="store_true",
@@ -221,17 +241,18 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--engine", choices=("jax", "c"), default=None,
                     help="engine (default jax; with --all both)")
     sp.add_argument("--size", choices=("ci", "full"), default="ci")
-    add_engine_opts(sp)
+    _add_engine_opts(sp)
     sp.add_argument("-o", "--output", default="validation_out", metavar="DIR")
     sp.add_argument("--results", metavar="FILE.md", help="with --all: write a results table")
     sp.set_defaults(func=cmd_validate)
 
+
+def _add_tasks(sub):
     sp = sub.add_parser("tasks", help="draw one C-engine step's task timeline")
-    add_input(sp)
-    add_engine_opts(sp)
+    _add_input(sp)
+    _add_engine_opts(sp)
     sp.add_argument("-o", "--output", default="timeline.png", metavar="FILE.png")
     sp.set_defaults(func=cmd_tasks)
-    return p
 
 
 def main(argv=None) -> int:

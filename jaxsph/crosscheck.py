@@ -21,7 +21,6 @@ import os
 import tempfile
 from pathlib import Path
 
-import jax.numpy as jnp
 import numpy as np
 
 from jaxsph.compare import COMPARED_FIELDS, RTOL_FREE, RTOL_LOCKSTEP, compare_states
@@ -144,21 +143,20 @@ def neighbours_of(fields: dict, params, index: int, limit: int = 64) -> list[int
 
 
 def _oracle_phases(state, params, dt):
-    """Return the oracle's state after each phase of one step."""
+    """Return the oracle's state after each phase of one step (`integrate.step_phases`).
+
+    Between kick1 and kick2 the C engine's v and u are the half-kicked full values
+    (``Phases.drift``); the density phase starts from the predicted ones
+    (``Phases.predicted``; ``set_state`` sets both). The oracle runs both loops in
+    one call, so its density and force phases end on the same state.
+    """
+    from jaxsph import driver
     from jaxsph.oracle import integrate
 
-    grid = integrate.allocate(state, params)
-    half = integrate.kick1(state, dt)
-    pred = integrate.drift(state, half, params, dt)
-    full, _ = integrate.derivatives(pred, params, grid)
-    new = integrate.kick2(full, half, params, dt)
-    new = new.replace(dt=integrate.timestep(new, params))
-    # Between kick1 and kick2 the C engine's v and u are the half-kicked full values
-    # (v_half, u_half; part.h), the predicted ones are internal: compare those. The
-    # density phase starts from the predicted values (set_state sets both).
-    drifted = pred.replace(v=half.v, u=half.u)
-    return {"start": state, "drift": drifted, "predicted": pred, "density": full,
-            "force": full, "kick2": new, "timestep": new}
+    ph, _ = integrate.step_phases(state, params, dt, driver.allocate(state, params))
+    return {"start": ph.start, "drift": ph.drift, "predicted": ph.predicted,
+            "density": ph.force, "force": ph.force, "kick2": ph.kick2,
+            "timestep": ph.kick2}
 
 
 def localise(state, params, dt, engine, rtol: float) -> dict | None:
@@ -234,12 +232,6 @@ def _without(state, names):
 FREE_RUN_L1 = 1e-2
 
 
-def _clamped(dt, t, t_end):
-    if t_end is None or dt < t_end - t:
-        return dt, False
-    return t_end - t, True
-
-
 def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "symmetric",
         lockstep: bool = True, rtol: float | None = None, dt: float | None = None,
         t_end: float | None = None, progress: bool = True) -> CrosscheckReport:
@@ -273,8 +265,7 @@ def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "sym
     -------
     CrosscheckReport
     """
-    from jaxsph import engine_c
-    from jaxsph.oracle import integrate
+    from jaxsph import driver, engine_c
 
     if steps is None and t_end is None:
         raise ValueError("give steps or t_end")
@@ -284,7 +275,7 @@ def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "sym
         rtol = RTOL_LOCKSTEP if lockstep else RTOL_FREE
     params = params.check()
     box = np.asarray(params.box, dtype=float)
-    oracle = integrate.initialise(state, params)
+    oracle = driver.initialise(state, params)
     report = CrosscheckReport("lockstep" if lockstep else "free", rtol, oracle.n, [])
     bar = None
     if progress:
@@ -305,21 +296,17 @@ def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "sym
 
 def _lockstep(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar):
     """Before every step the C engine takes the oracle's state; stop at the first failure."""
-    from jaxsph.oracle import integrate
+    from jaxsph import driver
 
+    end = np.inf if t_end is None else float(t_end)
     k, grid = 0, None
-    while k < max_steps and (t_end is None or float(oracle.t) < t_end):
+    while k < max_steps and float(oracle.t) < end:
         k += 1
-        o_dt, o_land = _clamped(float(dt) if dt is not None else float(oracle.dt),
-                                float(oracle.t), t_end)
         eng.set_state(oracle)
         start = oracle
-        oracle, grid = integrate.step_keeping_grid(oracle, params, o_dt, grid)
-        if o_land:
-            oracle = oracle.replace(t=jnp.asarray(t_end, jnp.float64))
-        eng.step(o_dt)
-        if o_land:
-            eng.set_time(t_end)
+        oracle, info = driver.run(oracle, params, end, max_steps=1, dt=dt, grid=grid)
+        grid = info.grid
+        o_dt = _c_step(eng, float(dt) if dt is not None else float(start.dt), end)
         diffs = compare_states(oracle.to_numpy(), eng.fields(), fields=COMPARED_FIELDS,
                                box=box, dim=params.dim)
         bad = _worst(diffs, rtol)
@@ -334,6 +321,17 @@ def _lockstep(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar)
             return
 
 
+def _c_step(eng, want: float, t_end: float) -> float:
+    """One C-engine step of size ``want``, shortened to land on ``t_end``; its size."""
+    from jaxsph.oracle.integrate import land_on
+
+    size, last = land_on(eng.time, want, t_end)
+    eng.step(size)
+    if last:
+        eng.set_time(t_end)
+    return size
+
+
 #: Particle-field values a free run's oracle chunk may hold (its steps' records).
 FREE_RUN_RECORD_VALUES = 4_000_000
 
@@ -341,11 +339,11 @@ FREE_RUN_RECORD_VALUES = 4_000_000
 def _free_run(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar):
     """Two trajectories, each engine with its own step; compare after every step.
 
-    The oracle runs in jitted chunks of steps (`integrate.run` with ``record``),
+    The oracle runs in jitted chunks of steps (`driver.run` with ``record``),
     which hand back every step's fields; the C engine then takes those steps one
     by one, each compared with the oracle's record of the same step.
     """
-    from jaxsph.oracle import integrate
+    from jaxsph import driver
 
     ids = np.asarray(oracle.id)
     fields = tuple(f for f in COMPARED_FIELDS if f != "dt") + ("dt",)
@@ -360,11 +358,7 @@ def _free_run(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar)
         for j in range(rec["t"].shape[0]):
             k += 1
             if eng.time < end:
-                c_dt, c_land = _clamped(float(dt) if dt is not None else eng.dt, eng.time,
-                                        t_end)
-                eng.step(c_dt)
-                if c_land:
-                    eng.set_time(t_end)
+                _c_step(eng, float(dt) if dt is not None else eng.dt, end)
             ref = {f: rec[f][j] for f in fields}
             ref["id"] = ids
             diffs = compare_states(ref, eng.fields(), fields=COMPARED_FIELDS, box=box,
@@ -377,8 +371,8 @@ def _free_run(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar)
             if bad is not None and report.first_divergence is None:
                 report.first_divergence = {"step": k, **bad.as_dict()}
 
-    oracle = integrate.run(oracle, params, end, compare_chunk, dt=dt, max_steps=max_steps,
-                           chunk_steps=chunk, record=fields)
+    oracle, _ = driver.run(oracle, params, end, callback=compare_chunk, dt=dt,
+                           max_steps=max_steps, chunk_steps=chunk, record=fields)
     report.final_l1_rho = _relative_l1(oracle.to_numpy()["rho"], eng.get("rho"))
     finite = all(np.all(np.isfinite(eng.get(f))) for f in ("x", "v", "u", "rho"))
     if not finite or not report.final_l1_rho <= FREE_RUN_L1:

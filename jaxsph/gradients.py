@@ -1,11 +1,11 @@
 """The differentiable oracle: gradients through the h solve, many steps, parameters, ensembles.
 
 Everything here composes the pure, fixed-capacity pieces of `jaxsph.oracle.integrate`
-(`initialise_fixed`, `step_fixed`) so that ``jax.grad``, ``jax.jvp``,
+(`initialise`, `step`, `evolve`) so that ``jax.grad``, ``jax.jvp``,
 ``jax.vmap`` and ``jax.jit`` apply to a whole run. ``docs/gradients.md`` is the
 user's guide; the choices are:
 
-h solve (``density.solve_h``)
+h solve (``ghost.solve_h``)
     The forward solve is the safeguarded Newton loop of ``docs/conventions.md``
     (a ``lax.while_loop`` on ``stop_gradient`` inputs); its derivative comes from
     the implicit function theorem through ``jax.lax.custom_root``:
@@ -37,16 +37,16 @@ Neighbour structure: piecewise constant, capacities fixed outside
     returned `integrate.StepDiag`; `check` raises on them after the call.
 
 Rematerialisation
-    `evolve` (used by `simulate`) is a checkpointed ``lax.scan`` of
-    `integrate.step_fixed`: each step under ``jax.checkpoint`` with
+    `evolve` (used by `simulate`) is `integrate.evolve` with `REVERSE_MODE`
+    checkpointing: each step under ``jax.checkpoint`` with
     `step_policy` (integer results, the neighbour tables and the named h-solve
     results kept, floating-point internals recomputed), and above
-    `SINGLE_LEVEL_MAX_STEPS` steps blocks of about sqrt(n) steps checkpointed
+    16 steps blocks of about sqrt(n) steps checkpointed
     too, so reverse mode stores O(sqrt(n)) states plus one block's tables and
     one step's internals. In the grids `plan` returns, levels of more than
     `GRADIENT_ROW_CHUNK_PAIRS` pairs are applied in rematerialised row chunks
-    (`cells.CellGrid.row_chunk_pairs`, `density.rowwise`), so a step's
-    internals are one chunk's (``benchmarks/RESULTS.md`` "Gradients (issue 5)").
+    (`cells.CellGrid.row_chunk_pairs`, `pairs.rowwise`), so a step's
+    internals are one chunk's (``benchmarks/RESULTS.md`` "Gradients").
 
 Case and parameter builders
     `case_builder` maps the case floats (Sod ``rho_L v_L P_L rho_R v_R P_R``,
@@ -65,8 +65,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsph import cases
-from jaxsph.oracle import cells, density, integrate
+from jaxsph import cases, driver
+from jaxsph.oracle import cells, ghost, integrate
 from jaxsph.oracle.state import ErrorCode, Params, State
 
 #: `cells.allocate` settings for differentiated runs: a wider search radius (the
@@ -113,7 +113,7 @@ def fixed_dt(state: State, params: Params, safety: float = 0.5) -> float:
     """
     state = _concrete(state)
     if not np.isfinite(float(state.dt)):
-        state = integrate.initialise(state, params)
+        state = driver.initialise(state, params)
     return float(safety) * float(state.dt)
 
 
@@ -159,7 +159,7 @@ def plan(state: State, params: Params, n_steps: int, dt=None, *, safety: float =
     safety : float
         Factor on the initial CFL step when ``dt`` is None.
     initialise : bool
-        Whether the run starts with `integrate.initialise_fixed` (as `simulate`).
+        Whether the run starts with `integrate.initialise` (as `simulate`).
     grid : cells.CellGrid, optional
         Starting capacities; measured with `ALLOCATE_DEFAULTS` when omitted.
     **allocate_kwargs
@@ -179,23 +179,24 @@ def plan(state: State, params: Params, n_steps: int, dt=None, *, safety: float =
         of the final state.
     """
     state, params = _concrete(state), _concrete(params)
-    integrate.check_input(state, params, values=True)
+    driver.check_input(state, params, values=True)
     kwargs = {**ALLOCATE_DEFAULTS, **allocate_kwargs}
     if grid is None:
-        grid = integrate.allocate(state, params, **kwargs)
-    for _ in range(integrate.MAX_REDO):
+        grid = driver.allocate(state, params, **kwargs)
+    for _ in range(driver.MAX_REDO):
         before = grid
         start = state
         if initialise:
-            start, grid = _drive(functools.partial(integrate._initialise_jit, state, params),
-                                 state, params, grid, kwargs)
+            start, _, grid = driver.drive(functools.partial(driver.initialise_jit, state, params),
+                                          state, params, grid, **kwargs)
         if dt is None:
             dt = float(safety) * float(start.dt)
         final = start
         if int(n_steps) > 0:
-            final, grid = _drive(functools.partial(integrate._evolve_jit, start, params,
-                                                   int(n_steps), jnp.asarray(dt, jnp.float64)),
-                                 start, params, grid, kwargs)
+            final, _, grid = driver.drive(
+                functools.partial(driver.evolve_jit, start, params, int(n_steps),
+                                  jnp.asarray(dt, jnp.float64)),
+                start, params, grid, **kwargs)
         if grid == before:
             if float(dt) > float(final.dt):
                 raise RuntimeError(f"fixed dt = {float(dt)!r} exceeds the CFL step "
@@ -203,24 +204,7 @@ def plan(state: State, params: Params, n_steps: int, dt=None, *, safety: float =
             return Plan(dt=float(dt), grid=grid.replace(row_chunk_pairs=min(
                 grid.row_chunk_pairs, GRADIENT_ROW_CHUNK_PAIRS)))
     raise RuntimeError("capacities did not settle after "
-                       f"{integrate.MAX_REDO} reallocations")  # pragma: no cover
-
-
-def _drive(call: Callable, start: State, params: Params, grid: cells.CellGrid, kwargs: dict):
-    """``call(grid=g) -> (state, diag)``; reallocate with ``kwargs`` and redo on overflow.
-
-    Like `integrate._drive`, but every reallocation keeps the caller's
-    `cells.allocate` settings (``max_levels``, ``grid_margin``, ...), which a
-    `cells.CellGrid` does not record.
-    """
-    for tries in range(integrate.MAX_REDO + 1):
-        new, diag = call(grid=grid)
-        err = int(np.asarray(diag.error))
-        if not integrate._repairable(err, diag, grid, params) or tries == integrate.MAX_REDO:
-            integrate.check_errors(new, diag, params)
-            return new, grid
-        grid = integrate.allocate(start, params, previous=grid, diag=diag, **dict(kwargs))
-    raise AssertionError("unreachable")  # pragma: no cover
+                       f"{driver.MAX_REDO} reallocations")  # pragma: no cover
 
 
 def error_names(err: int) -> list[str]:
@@ -252,7 +236,7 @@ def check(diag: integrate.StepDiag, state: State | None = None, params: Params |
     err = int(np.bitwise_or.reduce(np.ravel(np.asarray(jax.device_get(diag.error)))))
     if err:
         if state is not None and np.ndim(state.error) == 0:
-            integrate.check_errors(_concrete(state), _concrete(diag), params)
+            driver.check_errors(_concrete(state), _concrete(diag), params)
         raise RuntimeError(f"differentiated run failed ({', '.join(error_names(err))}); "
                            "for a capacity overflow rerun gradients.plan on this input")
     if state is not None and dt is not None:
@@ -289,7 +273,7 @@ def simulate(state: State, params: Params, n_steps: int, dt, grid: cells.CellGri
     grid : cells.CellGrid
         Capacities from `plan`.
     initialise : bool
-        Run `integrate.initialise_fixed` first.
+        Run `integrate.initialise` first.
 
     Returns
     -------
@@ -304,7 +288,7 @@ def simulate(state: State, params: Params, n_steps: int, dt, grid: cells.CellGri
     dt = jnp.asarray(dt, jnp.float64)
     diag = integrate.StepDiag.zero(state.x.shape[0], grid.n_levels)
     if initialise:
-        state, diag = integrate.initialise_fixed(state, params, grid)
+        state, diag = integrate.initialise(state, params, grid)
     if int(n_steps) > 0:
         state, d = evolve(state, params, int(n_steps), dt, grid)
         diag = diag.merge(d)
@@ -312,7 +296,7 @@ def simulate(state: State, params: Params, n_steps: int, dt, grid: cells.CellGri
 
 
 #: What `step_policy` keeps by name: the neighbour tables and the h solve's results.
-SAVED_NAMES = (cells.TABLES_NAME, density.H_SOLVE_NAME)
+SAVED_NAMES = (cells.TABLES_NAME, ghost.H_SOLVE_NAME)
 
 
 def _is_discrete(aval) -> bool:
@@ -331,7 +315,7 @@ def step_policy(prim, *avals, **params) -> bool:
       neighbour search;
     * the values named `SAVED_NAMES` (`jax.ad_checkpoint.checkpoint_name`): the
       tables `cells.build` returns and the results of the h solve's Newton loop
-      (`density.H_SOLVE_NAME`: converged h, root mask, diagnostics). JAX stages a
+      (`ghost.H_SOLVE_NAME`: converged h, root mask, diagnostics). JAX stages a
       ``while`` loop into the backward pass whatever a policy says of its
       outputs; with these names the loop is dead code there and only the
       implicit derivative's one evaluation remains.
@@ -339,7 +323,7 @@ def step_policy(prim, *avals, **params) -> bool:
     Every other floating-point intermediate is recomputed. Keeping the names
     alone (recomputing the integer results) would save memory, but it gave
     reverse-mode derivatives that disagree with forward mode through 100 steps
-    of sod_1d (197.1 against 197.6 along P_L; measured, cause not found), so
+    of sod_1d (197.1 against 197.6 along P_L), so
     the integer results stay.
     """
     if prim.name == "name":
@@ -347,23 +331,22 @@ def step_policy(prim, *avals, **params) -> bool:
     return bool(avals) and all(_is_discrete(a) for a in avals)
 
 
-#: Up to this many steps `evolve` checkpoints each step only (O(n) saved states,
-#: each far smaller than one step's pair data); beyond, two levels (O(sqrt n)).
-SINGLE_LEVEL_MAX_STEPS = 16
+#: `integrate.evolve` checkpointing of a differentiated run: `step_policy` per step,
+#: each step alone up to 16 steps (O(n) saved states, each far smaller than one
+#: step's pair data), two levels beyond (O(sqrt n)).
+REVERSE_MODE = integrate.Checkpointing(policy=step_policy, single_level_max_steps=16,
+                                       prevent_cse=False)
 
 
 def evolve(state: State, params: Params, n_steps: int, dt, grid: cells.CellGrid):
-    """``n_steps`` fixed-dt steps as a rematerialised `lax.scan` (jit-compatible, pure).
+    """``n_steps`` fixed-dt steps, rematerialised for reverse mode (jit-compatible, pure).
 
-    The same steps as `integrate.evolve_fixed` (`integrate.step_fixed`), with the
-    checkpointing tuned for reverse mode:
-
-    * each step is a ``jax.checkpoint`` with `step_policy` (its neighbour tables
-      are kept, its floating-point internals recomputed);
-    * above `SINGLE_LEVEL_MAX_STEPS` steps, blocks of about sqrt(n) steps are
-      checkpointed too (saving only the block's first state), so the memory of
-      the backward pass grows like sqrt(n) states plus one block's tables and one
-      step's internals, at the price of one more forward evaluation.
+    `integrate.evolve` with `REVERSE_MODE`: each step is a ``jax.checkpoint``
+    with `step_policy` (its neighbour tables kept, its floating-point internals
+    recomputed); above 16 steps, blocks of about sqrt(n) steps are checkpointed
+    too (saving only the block's first state), so the memory of the backward
+    pass grows like sqrt(n) states plus one block's tables and one step's
+    internals, at the price of one more forward evaluation.
 
     Parameters
     ----------
@@ -385,28 +368,8 @@ def evolve(state: State, params: Params, n_steps: int, dt, grid: cells.CellGrid)
     diag : integrate.StepDiag
         Merged diagnostics.
     """
-    dt = jnp.asarray(dt, jnp.float64)
-
-    def one(carry, _):
-        st, dg = carry
-        new, d = integrate.step_fixed(st, params, dt, grid)
-        return (new, dg.merge(d)), None
-
-    one = jax.checkpoint(one, policy=step_policy, prevent_cse=False)
-
-    def steps(carry, length):
-        if length == 0:
-            return carry
-        return jax.lax.scan(one, carry, None, length=length)[0]
-
-    n_steps = int(n_steps)
-    carry = (state, integrate.StepDiag.zero(state.x.shape[0], grid.n_levels))
-    if n_steps <= SINGLE_LEVEL_MAX_STEPS:
-        return steps(carry, n_steps)
-    n_blocks, block, rem = integrate._sqrt_split(n_steps)
-    block_fn = jax.checkpoint(lambda c, _: (steps(c, block), None), prevent_cse=False)
-    carry = jax.lax.scan(block_fn, carry, None, length=n_blocks)[0]
-    return steps(carry, rem)
+    return integrate.evolve(state, params, int(n_steps), jnp.asarray(dt, jnp.float64), grid,
+                            REVERSE_MODE)
 
 
 def final_state_fn(build: Callable, n_steps: int, dt, grid: cells.CellGrid, *,

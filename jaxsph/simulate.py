@@ -1,7 +1,7 @@
 """Run a state to an end time (or for a number of steps) on either engine.
 
 The one driver behind ``jaxsph run`` and ``jaxsph validate``: it initialises the
-state, steps it with the oracle (`jaxsph.oracle.integrate`) or the C engine
+state, steps it with the oracle (`jaxsph.driver.run`) or the C engine
 (`jaxsph.engine_c`), writes snapshots at evenly spaced times (the first at the
 start, the last at the end, ``interfaces.md``), shows a progress bar, and
 reports the conserved totals' drift (`jaxsph.diagnostics`).
@@ -71,11 +71,11 @@ class _JaxStepper:
     """The oracle behind the common stepping interface."""
 
     def __init__(self, state, params):
-        from jaxsph.oracle import integrate
+        from jaxsph import driver
 
-        self.integrate = integrate
+        self.driver = driver
         self.params = params
-        self.state = integrate.initialise(state, params)
+        self.state = driver.initialise(state, params)
         self.grid = None
 
     @property
@@ -84,12 +84,12 @@ class _JaxStepper:
 
     def advance(self, t_stop, max_steps, dt):
         """Step until t_stop (or max_steps); return the number of steps taken."""
-        # Keep the capacities between calls: fresh ones every call would compile new
-        # programs at every progress update (and exhaust the process's memory mappings).
-        self.state, n, self.grid = self.integrate.advance_keeping_grid(
-            self.state, self.params, t_stop=t_stop, max_steps=max_steps, dt=dt,
-            grid=self.grid)
-        return int(n)
+        # Keep the capacities between calls, so that the progress updates compile nothing
+        # new.
+        self.state, info = self.driver.run(self.state, self.params, t_stop,
+                                           max_steps=max_steps, dt=dt, grid=self.grid)
+        self.grid = info.grid
+        return int(info.steps)
 
     def fields(self):
         return self.state.to_numpy()
@@ -115,14 +115,13 @@ class _CStepper:
         return float(self.engine.time)
 
     def advance(self, t_stop, max_steps, dt):
+        from jaxsph.oracle.integrate import land_on
+
         n = 0
         while n < max_steps and self.t < t_stop:
-            step = dt if dt is not None else self.engine.dt
-            landing = step >= t_stop - self.t
-            if landing:
-                step = t_stop - self.t
-            self.engine.step(step)
-            if landing:  # land exactly on t_stop despite rounding in t + step
+            size, last = land_on(self.t, dt if dt is not None else self.engine.dt, t_stop)
+            self.engine.step(size)
+            if last:
                 self.engine.set_time(t_stop)
             n += 1
         return n

@@ -115,12 +115,12 @@ def stirred(dim: int, kernel: str = "cubic_spline", seed: int = 0):
     would compile 4x longer; the brute-force twins of the loops run nested
     levels too (``level_pairs=0``).
     """
-    from jaxsph.oracle import integrate
+    from jaxsph import driver
 
     state, params = random_state(dim, N_STIRRED[dim], kernel, seed=seed, h_spread=3.0,
                                  v_scale=0.5)
-    grid = integrate.allocate(state, params, search_margin=1.8)
-    return integrate.initialise(state, params, grid), params, grid
+    grid = driver.allocate(state, params, search_margin=1.8)
+    return driver.initialise(state, params, grid), params, grid
 
 
 @pytest.fixture

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from conftest import DIM, ETA, lattice
 
-from jaxsph.oracle import cells, integrate
+from jaxsph import driver
+from jaxsph.oracle import cells
 from jaxsph.oracle.state import ErrorCode, Params, State
 
 KERNEL = "cubic_spline"
@@ -177,11 +178,11 @@ def test_driver_redoes_after_overflow(rng):
     state = State.from_arrays(x=x, v=v, m=np.full(n, 1.0 / n), h=np.full(n, ETA / n ** 0.5),
                               u=np.ones(n))
     params = Params(dim=dim)
-    state = integrate.initialise(state, params)
-    good = integrate.allocate(state, params)
-    ref = integrate.step(state, params, grid=good)
+    state = driver.initialise(state, params)
+    good = driver.allocate(state, params)
+    ref = driver.step(state, params, grid=good)
     for small in (good.with_capacities(max_neighbours=8, cell_capacity=4),):
-        out = integrate.step(state, params, grid=small)
+        out = driver.step(state, params, grid=small)
         assert int(out.error) == 0
         for name in ("x", "h", "rho", "a_hydro", "u_dt"):
             np.testing.assert_allclose(getattr(out, name), getattr(ref, name), rtol=1e-12,

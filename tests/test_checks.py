@@ -8,6 +8,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from jaxsph import checks  # noqa: E402
+from jaxsph.oracle.kernels import kernel_gamma  # noqa: E402
 
 N = 20
 BAD = 7  # index of the particle made bad
@@ -138,7 +139,7 @@ def test_unknown_kernel():
 def test_search_radius_uses_kernel_gamma(kernel):
     # H = gamma_K h just below and at L/2 on the smallest active side (0.5).
     args = good()
-    gamma_k = checks.kernel_gamma(3, kernel)
+    gamma_k = kernel_gamma(3, kernel)
     args["h"] = np.full(N, 0.25 / gamma_k * (1 - 1e-12))
     checks.check_particles(**args, kernel=kernel)
     args["h"][BAD] = 0.25 / gamma_k * (1 + 1e-12)
@@ -147,23 +148,14 @@ def test_search_radius_uses_kernel_gamma(kernel):
 
 
 def test_kernel_gamma_values():
-    # equations.md §1; SWIFT's float literals to their 7 digits.
-    assert checks.kernel_gamma(3, "cubic_spline") == pytest.approx(1.825742, abs=5e-7)
-    assert checks.kernel_gamma(2, "cubic_spline") == pytest.approx(1.778002, abs=5e-7)
-    assert checks.kernel_gamma(1, "cubic_spline") == pytest.approx(1.732051, abs=5e-7)
-    assert checks.kernel_gamma(1, "wendland_c2") == pytest.approx(1.620185, abs=5e-7)
-    assert checks.kernel_gamma(2, "wendland_c2") == pytest.approx(1.897367, abs=5e-7)
-    assert checks.kernel_gamma(3, "wendland_c2") == pytest.approx(1.936492, abs=5e-7)
-
-
-def test_kernel_gamma_matches_kernels_module():
-    kernels = pytest.importorskip("jaxsph.oracle.kernels", reason="jaxsph.oracle.kernels not written yet")
-    fn = getattr(kernels, "kernel_gamma", None)
-    if fn is None:
-        pytest.skip("jaxsph.oracle.kernels has no kernel_gamma")
-    for kernel in checks.KERNELS:
-        for dim in (1, 2, 3):
-            assert float(fn(dim, kernel)) == checks.kernel_gamma(dim, kernel), (dim, kernel)
+    # The checks use the oracle's gamma_K (equations.md §1): SWIFT's float literals to
+    # their 7 digits.
+    assert kernel_gamma(3, "cubic_spline") == pytest.approx(1.825742, abs=5e-7)
+    assert kernel_gamma(2, "cubic_spline") == pytest.approx(1.778002, abs=5e-7)
+    assert kernel_gamma(1, "cubic_spline") == pytest.approx(1.732051, abs=5e-7)
+    assert kernel_gamma(1, "wendland_c2") == pytest.approx(1.620185, abs=5e-7)
+    assert kernel_gamma(2, "wendland_c2") == pytest.approx(1.897367, abs=5e-7)
+    assert kernel_gamma(3, "wendland_c2") == pytest.approx(1.936492, abs=5e-7)
 
 
 def test_jax_arrays_accepted():

@@ -5,8 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import DIM, DIM_KERNEL_LOOPS, ETA, lattice_state, random_state
+from loops import density_on_state, ghost_on_state
 
-from jaxsph.oracle import density, integrate, kernels
+from jaxsph import driver
+from jaxsph.oracle import brute, kernels
 
 #: A lattice sum of the kernel is not its integral: on a simple cubic lattice at
 #: eta = 1.2348 the measured |rho - 1| is 1.5e-4 / 1.9e-3 / 4.0e-3 (cubic spline,
@@ -45,7 +47,7 @@ def _interior(state, params):
 @pytest.mark.parametrize("dim,kernel", DIM_KERNEL_LOOPS)
 def test_lattice_density(dim, kernel):
     state, params = lattice_state(LATTICE_N[dim], dim, kernel)
-    out = density.density_loop(state, params)
+    out = density_on_state(state, params)
     assert int(out.error) == 0
     rho = np.asarray(out.rho)
     np.testing.assert_allclose(rho, 1.0, rtol=RTOL_RHO_LATTICE[(kernel, dim)])
@@ -59,7 +61,7 @@ def test_lattice_divergence_of_linear_field(dim, kernel):
     state, params = lattice_state(LATTICE_N[dim], dim, kernel)
     v = np.zeros_like(np.asarray(state.x))
     v[:, :dim] = np.asarray(state.x)[:, :dim]
-    out = density.density_loop(state.replace(v=jnp.asarray(v)), params)
+    out = density_on_state(state.replace(v=jnp.asarray(v)), params)
     inner = _interior(state, params)
     assert inner.sum() >= 8
     div = np.asarray(out.div_v)[inner]
@@ -74,7 +76,7 @@ def test_lattice_curl_of_rotation(dim, kernel):
     x = np.asarray(state.x)
     v = np.zeros_like(x)
     v[:, 0], v[:, 1] = x[:, 1], -x[:, 0]
-    out = density.density_loop(state.replace(v=jnp.asarray(v)), params)
+    out = density_on_state(state.replace(v=jnp.asarray(v)), params)
     inner = _interior(state, params)
     rot = np.asarray(out.rot_v)[inner]
     np.testing.assert_allclose(rot[:, 2], -2.0, rtol=RTOL_DIV_LATTICE[(kernel, dim)])
@@ -88,11 +90,11 @@ def test_matches_brute_force_twin(dim, kernel, levels):
     """Default: one grid level for these few particles; nested: every level h allows."""
     state, params = random_state(dim, {1: 120, 2: 300, 3: 500}[dim], kernel, seed=dim,
                                  h_spread=10.0)
-    grid = integrate.allocate(state, params, level_pairs=0 if levels == "nested" else None)
+    grid = driver.allocate(state, params, level_pairs=0 if levels == "nested" else None)
     assert (grid.n_levels >= 2) == (levels == "nested")
-    out = density.density_loop(state, params, grid)
+    out = density_on_state(state, params, grid)
     assert int(out.error) == 0
-    ref = density.density_loop_brute(state, params)
+    ref = brute.density_loop_brute(state, params)
     for name, val in ref.items():
         scale = float(jnp.max(jnp.abs(val)))
         np.testing.assert_allclose(getattr(out, name), val, rtol=RTOL_TWIN,
@@ -104,9 +106,9 @@ def test_h_solve_converges_to_root(dim, kernel):
     state, params = random_state(dim, {1: 100, 2: 300, 3: 500}[dim], kernel, seed=10 + dim)
     # random positions: h differs a lot from the first guess; the driver redoes
     # the solve with a larger search radius until the table was complete
-    out = integrate.initialise(state, params)
+    out = driver.initialise(state, params)
     assert int(out.error) == 0, int(out.error)
-    ref = density.density_loop_brute(out, params)
+    ref = brute.density_loop_brute(out, params)
     resid = np.asarray(out.h) ** dim * np.asarray(ref["wcount"]) - ETA ** dim
     assert np.max(np.abs(resid)) <= RTOL_H_SOLVE * ETA ** dim
     np.testing.assert_allclose(out.rho, ref["rho"], rtol=RTOL_TWIN)
@@ -121,9 +123,9 @@ def test_h_solve_from_far_guesses(dim):
     x[:, :dim] = (x[:, :dim] + rng.normal(scale=0.05 / LATTICE_N[dim], size=x[:, :dim].shape)) % 1
     for factor in (1 / 3, 2.0):
         guess = state.replace(x=jnp.asarray(x), h=state.h * factor)
-        out = integrate.initialise(guess, params)
+        out = driver.initialise(guess, params)
         assert int(out.error) == 0
-        ref = density.density_loop_brute(out, params)
+        ref = brute.density_loop_brute(out, params)
         resid = np.asarray(out.h) ** dim * np.asarray(ref["wcount"]) - ETA ** dim
         assert np.max(np.abs(resid)) <= RTOL_H_SOLVE * ETA ** dim
 
@@ -132,11 +134,11 @@ def test_h_limits_pin_particles():
     state, params = lattice_state(LATTICE_N[2], 2)
     h_eq = float(state.h[0])
     params = params.replace(h_max=0.9 * h_eq)
-    out, info = density.ghost(state, params)
+    out, info = ghost_on_state(state, params)
     assert bool(jnp.all(info.converged))
     np.testing.assert_allclose(out.h, 0.9 * h_eq, rtol=1e-15)
     params = params.replace(h_max=float("inf"), h_min=1.1 * h_eq)
-    out, info = density.ghost(state.replace(h=state.h * 1.1), params)
+    out, info = ghost_on_state(state.replace(h=state.h * 1.1), params)
     np.testing.assert_allclose(out.h, 1.1 * h_eq, rtol=1e-15)
 
 
@@ -147,16 +149,16 @@ def test_unconverged_raises_naming_ids():
     x[:, :2] = (x[:, :2] + rng.normal(scale=0.1 / LATTICE_N[2], size=x[:, :2].shape)) % 1
     state = state.replace(x=jnp.asarray(x), id=state.id + 1000)
     with pytest.raises(RuntimeError, match=r"did not converge for \d+ particle\(s\) \(ids 10"):
-        integrate.initialise(state, params.replace(max_h_iterations=1))
+        driver.initialise(state, params.replace(max_h_iterations=1))
 
 
 @pytest.mark.parametrize("dim", DIM)
 def test_gradient_through_h_solve(dim):
     state, params = random_state(dim, {1: 30, 2: 60, 3: 100}[dim], seed=20 + dim)
-    grid = integrate.allocate(state, params, search_margin=1.6)
+    grid = driver.allocate(state, params, search_margin=1.6)
 
     def loss(x):
-        out, _ = density.ghost(state.replace(x=x), params, grid)
+        out, _ = ghost_on_state(state.replace(x=x), params, grid)
         return jnp.sum(out.rho ** 2)
 
     x0 = state.x
@@ -176,10 +178,10 @@ def test_gradient_through_h_solve(dim):
 
 def test_gradient_wrt_eta():
     state, params = random_state(2, 60, seed=5)
-    grid = integrate.allocate(state, params, search_margin=1.6)
+    grid = driver.allocate(state, params, search_margin=1.6)
 
     def loss(eta):
-        out, _ = density.ghost(state, params.replace(eta=eta), grid)
+        out, _ = ghost_on_state(state, params.replace(eta=eta), grid)
         return jnp.sum(out.h)
 
     g = jax.grad(loss)(1.2348)
@@ -193,7 +195,7 @@ def test_no_nan_gradient_on_lattice(dim, kernel):
     state, params = lattice_state(LATTICE_N[dim], dim, kernel)
 
     def loss(x, v):
-        out, _ = density.ghost(state.replace(x=x, v=v), params)
+        out, _ = ghost_on_state(state.replace(x=x, v=v), params)
         return jnp.sum(out.rho ** 2) + jnp.sum(out.div_v ** 2) + jnp.sum(out.rot_v ** 2)
 
     gx, gv = jax.grad(loss, argnums=(0, 1))(state.x, state.v)

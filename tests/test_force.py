@@ -5,8 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import DIM, DIM_KERNEL_LOOPS, lattice_state, stirred
+from loops import force_on_state
 
-from jaxsph.oracle import cells, force, integrate
+from jaxsph import driver
+from jaxsph.oracle import brute, cells, force, integrate
 
 #: equations.md §4: momentum pairwise; round-off of the row sums only.
 RTOL_MOMENTUM = 1e-13
@@ -43,10 +45,10 @@ def test_conservation_one_evaluation(dim, kernel):
 def test_matches_brute_force_twin(dim, kernel, levels):
     """Default: one grid level for these few particles; nested: every level h allows."""
     state, params = _initialised_random(dim, kernel)
-    ref = force.force_loop_brute(state, params)
-    grid = integrate.allocate(state, params, level_pairs=0 if levels == "nested" else None)
+    ref = brute.force_loop_brute(state, params)
+    grid = driver.allocate(state, params, level_pairs=0 if levels == "nested" else None)
     assert (grid.n_levels >= 2) == (levels == "nested")
-    out = force.force_loop(state, params, grid)
+    out = force_on_state(state, params, grid)
     assert int(out.error) == 0
     for name, val in ref.items():
         scale = float(jnp.max(jnp.abs(val)))
@@ -61,7 +63,7 @@ def test_matches_brute_force_twin(dim, kernel, levels):
 def test_lattice_at_rest_has_no_acceleration(dim, kernel):
     n = {1: 40, 2: 16, 3: 12}[dim]
     state, params = lattice_state(n, dim, kernel)
-    out = integrate.initialise(state, params)
+    out = driver.initialise(state, params)
     scale = float(out.pressure[0] / (out.rho[0] * out.h[0]))
     assert float(jnp.max(jnp.abs(out.a_hydro))) <= ATOL_LATTICE * scale
     assert float(jnp.max(jnp.abs(out.u_dt))) <= ATOL_LATTICE * scale * float(out.h[0])
@@ -99,7 +101,7 @@ def test_gradient_of_force_evaluation():
     base, params, grid = stirred(2)
 
     def loss(x):
-        out, _ = integrate.initialise_fixed(base.replace(x=x), params, grid)
+        out, _ = integrate.initialise(base.replace(x=x), params, grid)
         return jnp.sum(out.m * jnp.sum(out.a_hydro ** 2, axis=1))
 
     f = jax.jit(loss)

@@ -24,9 +24,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import ETA, lattice
+from loops import density_on_state, ghost_on_state
 
-from jaxsph import cases, gradients
-from jaxsph.oracle import cells, density, integrate, kernels
+from jaxsph import cases, driver, gradients
+from jaxsph.oracle import cells, integrate, kernels, pairs
 from jaxsph.oracle.state import Params, State
 
 #: One xdist worker for the whole file (with ``--dist loadgroup``): its tests share
@@ -110,7 +111,7 @@ def _safe_dt(state, params):
 def _grid(dim: int):
     """One grid per dimension, shared by every state of that dimension (one compile)."""
     state, params = _nonuniform(dim)
-    return integrate.allocate(state, params, search_margin=1.8, capacity_factor=1.5,
+    return driver.allocate(state, params, search_margin=1.8, capacity_factor=1.5,
                               max_levels=1)
 
 
@@ -128,15 +129,15 @@ def _probe(p, state, params, dt, w, grid):
 
     ``p`` holds ``x v u m`` and ``gamma alpha eta`` (`gradients.arrays_builder`).
     Density at fixed h is the density loop alone (`density.density_loop`, with
-    div v and curl v); the next three come from `integrate.initialise_fixed`
+    div v and curl v); the next three come from `integrate.initialise`
     (h solve, density at it, prepare force, force, end force); the last is one
     KDK step from there.
     """
     st, pa = gradients.arrays_builder(state, params)(**p)
     side = jnp.asarray(pa.box, jnp.float64)
-    dens = density.density_loop(st, pa, grid)
-    s0, d0 = integrate.initialise_fixed(st, pa, grid)
-    s1, d1 = integrate.step_fixed(s0, pa, dt, grid)
+    dens = density_on_state(st, pa, grid)
+    s0, d0 = integrate.initialise(st, pa, grid)
+    s1, d1 = integrate.step(s0, pa, dt, grid)
     out = jnp.stack([
         jnp.sum(w["rho0"] * dens.rho) + jnp.sum(w["div"] * dens.div_v)
         + jnp.sum(w["rot"] * dens.rot_v),
@@ -265,7 +266,7 @@ def test_h_solve_gradient_is_implicit_and_matches_finite_differences():
     spacing = SIDE[dim] / N_SIDE[dim]
 
     def loss(x, eta, h0):
-        out, _ = density.ghost(state.replace(x=x, h=h0), params.replace(eta=eta), grid)
+        out, _ = ghost_on_state(state.replace(x=x, h=h0), params.replace(eta=eta), grid)
         return jnp.sum(w * out.h) / spacing
 
     vg = jax.jit(jax.value_and_grad(loss, argnums=(0, 1)))
@@ -287,8 +288,8 @@ def test_h_solve_gradient_is_implicit_and_matches_finite_differences():
     fd_e = (fwd(state.x, eta + de) - fwd(state.x, eta - de)) / (2 * de)
     assert float(fd_e) == pytest.approx(float(ge_a), rel=RTOL_FD)
     # Forward mode, and the closed form of the implicit derivative.
-    out, _ = density.ghost(state, params, grid)
-    _, dh = jax.jvp(lambda e: density.ghost(state, params.replace(eta=e), grid)[0].h,
+    out, _ = ghost_on_state(state, params, grid)
+    _, dh = jax.jvp(lambda e: ghost_on_state(state, params.replace(eta=e), grid)[0].h,
                     (eta,), (jnp.asarray(1.0),))
     h, n, n_dh = (np.asarray(a) for a in (out.h, out.wcount, out.wcount_dh))
     f_prime = h**dim * n_dh + dim * h ** (dim - 1) * n
@@ -365,7 +366,7 @@ def _sod():
     state, params = build()
     # Capacities with head-room (the test checks the run's error bits; `plan` would
     # run the 100 steps forward once more to measure them, see the Sedov test).
-    grid = integrate.allocate(state, params, search_margin=1.3, capacity_factor=1.5,
+    grid = driver.allocate(state, params, search_margin=1.3, capacity_factor=1.5,
                               max_levels=1)
     # Half the initial CFL step 2 gamma_K cfl h / v_sig, v_sig = 2c at rest (as `plan`).
     c = np.sqrt(5.0 / 3.0 * 2.0 / 3.0 * np.asarray(state.u))
@@ -501,7 +502,7 @@ def test_sedov_energy_and_time_step_derivatives():
     assert grid.levels[0].ncell[1:] == (1, 1) and len(grid.levels) == 1
     # Plans chunk big levels for reverse mode; a reallocation keeps that.
     assert grid.row_chunk_pairs == gradients.GRADIENT_ROW_CHUNK_PAIRS < cells.ROW_CHUNK_PAIRS
-    assert integrate.allocate(state, params, previous=grid).row_chunk_pairs == \
+    assert driver.allocate(state, params, previous=grid).row_chunk_pairs == \
         gradients.GRADIENT_ROW_CHUNK_PAIRS
     rng = np.random.default_rng(3)
     w_rho = jnp.asarray(rng.uniform(0.5, 1.5, state.n))
@@ -562,13 +563,13 @@ def test_backward_pass_of_a_step_reruns_no_newton_loop():
     Its backward pass recomputes the floating-point pair terms, but neither the
     Newton ``while`` loop of the h solve (nor the rebuild branch's) nor the
     neighbour search: the backward jaxpr holds no ``while`` at all, while the
-    forward one holds the h solve's. Without the `density.H_SOLVE_NAME` names the
+    forward one holds the h solve's. Without the `ghost.H_SOLVE_NAME` names the
     backward reran both loops.
     """
     state, params = _nonuniform(1)
     grid = _grid(1)
     dt = _safe_dt(state, params)
-    init, _ = integrate.initialise_fixed(state, params, grid)
+    init, _ = integrate.initialise(state, params, grid)
 
     def f(x):
         final, _ = gradients.evolve(init.replace(x=x), params, 2, dt, grid)
@@ -582,7 +583,7 @@ def test_backward_pass_of_a_step_reruns_no_newton_loop():
 
 @pytest.mark.parametrize("dim", [1, 3], ids=lambda d: f"dim={d}")
 def test_row_chunked_tables_give_the_same_values_and_gradients(dim):
-    """`density.rowwise` in row chunks (`density.PairRows`) = the whole table at once.
+    """`pairs.rowwise` in row chunks (`pairs.PairRows`) = the whole table at once.
 
     A big level is applied chunk by chunk (each chunk computes its own geometry,
     under ``jax.checkpoint``), with the last chunk padded. Forced here on a
@@ -608,12 +609,12 @@ def test_row_chunked_tables_give_the_same_values_and_gradients(dim):
     rows, k = level.rows, level.max_neighbours
     chunks = next(c for c in (3, 5, 7) if rows % c)            # a padded last chunk
     grid = grid.replace(row_chunk_pairs=-(-rows * k // chunks))
-    assert density.row_chunks(rows, k, grid.row_chunk_pairs) == chunks
+    assert pairs.row_chunks(rows, k, grid.row_chunk_pairs) == chunks
     nb = cells.build(state.x, cells.search_radius(state.h, dim, params.kernel,
                                                   grid.search_margin),
                      jnp.asarray(params.box), grid, dim)
-    group = density.pair_geometry(state.x, nb, params.box, dim, grid.row_chunk_pairs).groups[0]
-    assert isinstance(group, density.PairRows) and group.chunks == chunks
+    group = pairs.pair_geometry(state.x, nb, params.box, dim, grid.row_chunk_pairs).groups[0]
+    assert isinstance(group, pairs.PairRows) and group.chunks == chunks
     value, grad = probe_and_grad(grid)
     np.testing.assert_allclose(value, whole_value, rtol=1e-13)
     for key in whole_grad:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from conftest import DIM, lattice_state, stirred
 
+from jaxsph import driver
 from jaxsph.oracle import integrate, kernels
 from jaxsph.oracle.state import ErrorCode, Params, State
 
@@ -34,7 +35,7 @@ def test_step_conserves_mass_momentum_energy(dim):
     p0, e0 = _momentum(state), _energy(state)
     scale = float(jnp.sum(state.m * jnp.linalg.norm(state.v, axis=1)))
     dt = 0.5 * float(state.dt)
-    s = integrate.evolve(state, params, 8, dt=dt)
+    s = driver.evolve(state, params, 8, dt=dt)
     assert int(s.error) == 0
     np.testing.assert_array_equal(np.asarray(s.m), np.asarray(state.m))
     np.testing.assert_array_equal(np.asarray(s.id), np.asarray(state.id))
@@ -48,7 +49,7 @@ def test_step_conserves_mass_momentum_energy(dim):
 def test_step_matches_hand_written_kdk():
     state, params, grid = _stirred(2, seed=7)
     dt = 0.3 * float(state.dt)
-    new = integrate.step(state, params, dt, grid=grid)
+    new = driver.step(state, params, dt, grid=grid)
     v_half = state.v + state.a_hydro * dt / 2
     u_half = jnp.maximum(state.u + state.u_dt * dt / 2, state.u / 2)
     x = (state.x + v_half * dt) % 1.0
@@ -91,12 +92,12 @@ def test_drift_wraps_and_predicts():
 
 def test_cfl_step_is_stopped_for_gradients():
     state, params, grid = _stirred(2, n_part=120, seed=5)
-    a = integrate.step(state, params, grid=grid)
-    b = integrate.step(state, params, float(state.dt), grid=grid)
+    a = driver.step(state, params, grid=grid)
+    b = driver.step(state, params, float(state.dt), grid=grid)
     np.testing.assert_array_equal(np.asarray(a.x), np.asarray(b.x))
 
     def loss(u):
-        s = integrate.step(state.replace(u=u), params, grid=grid)
+        s = driver.step(state.replace(u=u), params, grid=grid)
         return jnp.sum(s.m * s.u)
 
     g = jax.grad(loss)(state.u)
@@ -106,7 +107,7 @@ def test_cfl_step_is_stopped_for_gradients():
 def test_step_requires_a_time_step():
     state, params = lattice_state(8, 2)
     with pytest.raises(ValueError, match="initialise"):
-        integrate.step(state, params)
+        driver.step(state, params)
 
 
 @pytest.mark.slow  # tests/test_gradients.py checks evolve gradients in CI
@@ -122,7 +123,7 @@ def test_evolve_gradient_matches_finite_differences():
     dt = 0.5 * float(state.dt)
 
     def loss(v):
-        s = integrate.evolve(state.replace(v=v), params, 3, dt=dt, grid=grid)
+        s = driver.evolve(state.replace(v=v), params, 3, dt=dt, grid=grid)
         return jnp.sum(s.m * s.u) + jnp.sum(s.x[:, 0] ** 2)
 
     g = jax.grad(loss)(state.v)
@@ -140,12 +141,12 @@ def test_evolve_matches_repeated_steps():
     dt = 0.5 * float(state.dt)
     s = state
     for _ in range(5):
-        s = integrate.step(s, params, dt, grid=grid)
-    e = integrate.evolve(state, params, 5, dt=dt, grid=grid)
+        s = driver.step(s, params, dt, grid=grid)
+    e = driver.evolve(state, params, 5, dt=dt, grid=grid)
     for name in ("x", "v", "u", "h", "rho", "a_hydro"):
         np.testing.assert_allclose(getattr(e, name), getattr(s, name), rtol=1e-13, atol=1e-15)
-    e_cfl = integrate.evolve(state, params, 2, grid=grid)
-    s1 = integrate.step(integrate.step(state, params, grid=grid), params, grid=grid)
+    e_cfl = driver.evolve(state, params, 2, grid=grid)
+    s1 = driver.step(driver.step(state, params, grid=grid), params, grid=grid)
     np.testing.assert_allclose(e_cfl.x, s1.x, rtol=1e-13, atol=1e-15)
 
 
@@ -153,23 +154,27 @@ def test_run_ends_on_t_end_and_reports():
     state, params, _ = _stirred(1, seed=12)
     t_end = 7.5 * float(state.dt)
     seen = []
-    out = integrate.run(state, params, t_end, callback=lambda s, info: seen.append(info),
-                        chunk_steps=3)
-    assert float(out.t) == t_end
+    out, info = driver.run(state, params, t_end, callback=lambda s, info: seen.append(info),
+                           chunk_steps=3)
+    assert float(out.t) == t_end and info.t == t_end and info.steps == seen[-1].steps
     assert seen and seen[-1].t == t_end and seen[-1].steps >= 3
     assert [i.steps for i in seen] == sorted(i.steps for i in seen)
-    stopped = integrate.run(state, params, t_end, max_steps=2)
-    assert float(stopped.t) < t_end
-    fixed, n = integrate.advance(state, params, t_stop=t_end, dt=t_end / 4)
-    assert n == 4 and float(fixed.t) == t_end
+    stopped, info = driver.run(state, params, t_end, max_steps=2)
+    assert float(stopped.t) < t_end and info.steps == 2
+    fixed, info = driver.run(state, params, t_end, dt=t_end / 4)
+    assert info.steps == 4 and float(fixed.t) == t_end
+    counted, info = driver.run(state, params, max_steps=3, dt=t_end / 4)
+    assert info.steps == 3 and float(counted.t) == pytest.approx(0.75 * t_end, rel=1e-15)
+    with pytest.raises(ValueError, match="t_end or max_steps"):
+        driver.run(state, params)
 
 
 def test_run_redoes_after_overflow():
     state, params, grid = _stirred(2, n_part=200, seed=13)
     t_end = 3 * float(state.dt)
-    ref = integrate.run(state, params, t_end, grid=grid)
+    ref, _ = driver.run(state, params, t_end, grid=grid)
     redos = []
-    out = integrate.run(state, params, t_end, grid=grid.with_capacities(max_neighbours=8),
+    out, _ = driver.run(state, params, t_end, grid=grid.with_capacities(max_neighbours=8),
                         callback=lambda s, info: redos.append(info.redos))
     assert redos[-1] >= 1
     np.testing.assert_allclose(out.x, ref.x, rtol=1e-13, atol=1e-15)
@@ -181,8 +186,8 @@ def _hot_spot_1d():
     state, params = lattice_state(200, 1, u=1e-4)
     u = np.asarray(state.u).copy()
     u[98:102] = 50.0
-    state = integrate.initialise(state.replace(u=jnp.asarray(u)), params)
-    return state, params, integrate.allocate(state, params)
+    state = driver.initialise(state.replace(u=jnp.asarray(u)), params)
+    return state, params, driver.allocate(state, params)
 
 
 def test_run_goes_on_from_the_step_before_a_failure():
@@ -190,7 +195,7 @@ def test_run_goes_on_from_the_step_before_a_failure():
     runs = {}
     for chunk in (64, 1):
         infos = []
-        out = integrate.run(state, params, 1.0, max_steps=12, chunk_steps=chunk, grid=grid,
+        out, _ = driver.run(state, params, 1.0, max_steps=12, chunk_steps=chunk, grid=grid,
                             callback=lambda s, info, infos=infos: infos.append(info))
         runs[chunk] = out, infos
     out, infos = runs[64]
@@ -209,7 +214,7 @@ def test_run_goes_on_from_the_step_before_a_failure():
 def test_no_in_step_rebuild_on_overflowed_tables():
     state, params, grid = _stirred(2, seed=15)
     small = grid.with_capacities(max_neighbours=4)
-    new, diag = jax.jit(integrate.step_fixed, static_argnames="grid")(
+    new, diag = jax.jit(integrate.step, static_argnames="grid")(
         state, params, state.dt, small)
     # The h solve on truncated tables outran its search radius (which would have
     # rebuilt the tables for that h), but an overflowed call does not rebuild: its
@@ -224,24 +229,24 @@ def test_no_in_step_rebuild_on_overflowed_tables():
 def test_errors_are_flagged_under_jit():
     state, params, grid = _stirred(2, n_part=120, seed=14)
     small = grid.with_capacities(max_neighbours=4)
-    new, diag = jax.jit(integrate.step_fixed, static_argnames="grid")(
+    new, diag = jax.jit(integrate.step, static_argnames="grid")(
         state, params, state.dt, small)
     assert int(new.error) & ErrorCode.NEIGHBOUR_OVERFLOW
     assert int(np.max(diag.max_count)) > 4
     with pytest.raises(TypeError, match="grid="):
-        jax.jit(lambda s: integrate.step(s, params))(state)
+        jax.jit(lambda s: driver.step(s, params))(state)
 
 
 def test_rejects_float32_and_bad_shapes():
     state, params = lattice_state(8, 2)
     with pytest.raises(ValueError, match="jax_enable_x64"):
-        integrate.initialise(state.replace(x=state.x.astype(jnp.float32)), params)
+        driver.initialise(state.replace(x=state.x.astype(jnp.float32)), params)
     with pytest.raises(ValueError, match=r"h has shape"):
-        integrate.initialise(state.replace(h=state.h[:-1]), params)
+        driver.initialise(state.replace(h=state.h[:-1]), params)
     with pytest.raises(ValueError, match="h of particle 3 is -1"):
-        integrate.initialise(state.replace(h=state.h.at[3].set(-1.0)), params)
+        driver.initialise(state.replace(h=state.h.at[3].set(-1.0)), params)
     with pytest.raises(ValueError, match="dim"):
-        integrate.initialise(state, params.replace(dim=4))
+        driver.initialise(state, params.replace(dim=4))
 
 
 def test_search_radius_beyond_half_box_is_named():
@@ -250,4 +255,4 @@ def test_search_radius_beyond_half_box_is_named():
     state = State.from_arrays(x=x, v=np.zeros((4, 3)), m=np.ones(4), h=np.full(4, 0.2),
                               u=np.ones(4))
     with pytest.raises(ValueError, match="h of particle"):
-        integrate.initialise(state, Params(dim=1))
+        driver.initialise(state, Params(dim=1))

@@ -14,6 +14,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from jaxsph import cases, io, units  # noqa: E402
+from jaxsph.hdf5 import writers  # noqa: E402
+from jaxsph.hdf5.layout import CONVERSION_ATTR  # noqa: E402
 from jaxsph.oracle.state import DERIVED_FIELDS, PARTICLE_FIELDS, Params, State  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -206,10 +208,10 @@ def test_snapshot_layout(tmp_path):
         for row in io.HDF5_FIELDS:
             ds = f["PartType0"][row.dataset]
             for key in ("U_M exponent", "U_L exponent", "U_t exponent", "U_I exponent",
-                        "U_T exponent", "a-scale exponent", "h-scale exponent", io._CONV):
+                        "U_T exponent", "a-scale exponent", "h-scale exponent", CONVERSION_ATTR):
                 assert ds.attrs[key].shape == (1,), (row.dataset, key)
             assert ds.attrs["Description"] == row.description.encode()
-        conv = f["PartType0/Densities"].attrs[io._CONV][0]
+        conv = f["PartType0/Densities"].attrs[CONVERSION_ATTR][0]
         ism = units.ism()
         assert conv == pytest.approx(ism.mass / ism.length**3, rel=1e-15)
 
@@ -321,7 +323,7 @@ class Boom(RuntimeError):
 
 
 def _fail_after(monkeypatch, k):
-    real = io._write_dataset
+    real = writers.write_dataset
     calls = []
 
     def flaky(*args, **kwargs):
@@ -330,7 +332,7 @@ def _fail_after(monkeypatch, k):
             raise Boom("disk full")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(io, "_write_dataset", flaky)
+    monkeypatch.setattr(writers, "write_dataset", flaky)
 
 
 @pytest.mark.parametrize("writer", ["write_snapshot", "write_ics"])
@@ -376,6 +378,37 @@ def test_write_replaces_existing(tmp_path):
     back, _ = io.read_snapshot(path)
     assert_fields_equal(other, back, ["x", "rho"])
     assert os.listdir(tmp_path) == ["s.hdf5"]
+
+
+@pytest.fixture
+def umask_022():
+    old = os.umask(0o022)
+    yield
+    os.umask(old)
+
+
+def test_written_files_get_the_ordinary_mode(tmp_path, umask_022):
+    """Files get 0666 & ~umask, as open() gives them (and refsph's), not mkstemp's 0600."""
+    from jaxsph.cli import main
+
+    state, params = small_state()
+    io.write_snapshot(tmp_path / "s.hdf5", state, params)
+    assert main(["ics", "sod_1d", "-o", str(tmp_path / "f.hdf5")]) == 0
+    for name in ("s.hdf5", "f.hdf5"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
+    assert sorted(os.listdir(tmp_path)) == ["f.hdf5", "s.hdf5"]
+
+
+def test_atomic_path_removes_the_temporary_file_on_failure(tmp_path, umask_022):
+    from jaxsph.files import atomic_path, write_text
+
+    target = write_text(tmp_path / "t.txt", "old")
+    assert target.stat().st_mode & 0o777 == 0o644
+    with pytest.raises(Boom), atomic_path(target) as tmp:
+        assert tmp.parent == tmp_path and tmp.exists()
+        tmp.write_text("new")
+        raise Boom("disk full")
+    assert os.listdir(tmp_path) == ["t.txt"] and target.read_text() == "old"
 
 
 # --------------------------------------------------------------------------- bad files

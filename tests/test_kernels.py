@@ -7,8 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import DIM, DIM_KERNEL, ETA, lattice_state
+from loops import density_on_state
 
-from jaxsph.oracle import density, kernels
+from jaxsph.oracle import kernels
 
 #: Quadrature of a piecewise polynomial with Gauss-Legendre: exact up to round-off.
 RTOL_NORM = 1e-12  # equations.md §1
@@ -123,7 +124,7 @@ def test_neighbour_number_on_lattice(dim, kernel):
     """V_d (gamma_K h)^d n_i at h = eta·spacing is N_ngb up to the lattice tolerance."""
     n = {1: 40, 2: 16, 3: 10}[dim]
     state, params = lattice_state(n, dim, kernel)
-    out = density.density_loop(state, params)
+    out = density_on_state(state, params)
     gamma_k = kernels.kernel_gamma(dim, kernel)
     ngb = kernels.UNIT_BALL_VOLUME[dim] * (gamma_k * state.h) ** dim * out.wcount
     target = kernels.neighbour_number(ETA, dim, kernel)

@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 from conftest import random_state
 
-from jaxsph import engine_c
-from jaxsph.oracle import integrate
+from jaxsph import driver, engine_c
 from jaxsph.oracle.state import PARTICLE_FIELDS
 
 RTOL_LOCKSTEP = 1e-10  # equations.md §6
@@ -52,9 +51,9 @@ LOCKSTEP_CASES = [pytest.param(d, k, id=f"kernel={k}-dim={d}",
 @pytest.mark.parametrize("dim, kernel", LOCKSTEP_CASES)
 def test_lockstep_one_step(dim, kernel):
     state, params = random_state(dim, SIZES[dim], kernel=kernel, seed=dim, h_spread=2.0)
-    s0 = integrate.initialise(state, params)
+    s0 = driver.initialise(state, params)
     dt = 0.5 * float(s0.dt)
-    s1 = integrate.step(s0, params, dt)
+    s1 = driver.step(s0, params, dt)
     for mode in ("symmetric", "deterministic"):
         with engine_c.Engine(state, params, threads=2, mode=mode) as eng:
             eng.initialise()

@@ -1,4 +1,4 @@
-"""CI validation gates: built-in cases run to their end time on both engines (issue 4).
+"""CI validation gates: built-in cases run to their end time on both engines.
 
 ``sod_1d``, ``sedov_1d`` and ``sedov_2d`` run in CI on the C engine; the rest is marked
 slow (``jaxsph validate --all`` runs every case on both engines). Every gate of

@@ -30,6 +30,8 @@ import math
 
 import numpy as np
 
+from jaxsph.analytic.inputs import check_bounded
+
 __all__ = ["sedov", "sedov_alpha", "sedov_xi0"]
 
 # Surface factors sigma_j of the energy integral (validation.md section 2.1);
@@ -46,35 +48,6 @@ _TANH_SINH_MIN_STEP = 2.0**-9
 _QUADRATURE_RTOL = 1e-12
 
 _ROOT_MAX_ITER = 200
-
-
-def _check_positive(value, name):
-    """Return ``value`` as a float after checking it is finite and ``> 0``.
-
-    Parameters
-    ----------
-    value : float
-        Value to check.
-    name : str
-        Argument name used in the error message.
-
-    Returns
-    -------
-    float
-        The value.
-
-    Raises
-    ------
-    ValueError
-        If the value is not a finite number ``> 0``.
-    """
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number > 0, got {value!r}") from None
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} is {value!r}, must be a finite number > 0")
-    return v
 
 
 def _check_gamma_dim(gamma, dim):
@@ -102,12 +75,7 @@ def _check_gamma_dim(gamma, dim):
     """
     if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim not in (1, 2, 3):
         raise ValueError(f"dim is {dim!r}, must be the integer 1, 2 or 3")
-    try:
-        g = float(gamma)
-    except (TypeError, ValueError):
-        raise ValueError(f"gamma must be a number > 1, got {gamma!r}") from None
-    if not math.isfinite(g) or g <= 1.0:
-        raise ValueError(f"gamma is {gamma!r}, must be a finite number > 1")
+    g = check_bounded(gamma, "gamma", 1.0, strict=True)
     if int(dim) == 3 and g >= 7.0:
         raise ValueError(
             f"gamma is {gamma!r}: in 3D the standard Sedov solution needs gamma < 7"
@@ -460,8 +428,32 @@ def sedov(r, t, E, rho0, gamma, dim, *, p_ambient=0.0):
     0.34747
     """
     g, j = _check_gamma_dim(gamma, dim)
-    e_blast = _check_positive(E, "E")
-    rho_amb = _check_positive(rho0, "rho0")
+    e_blast = check_bounded(E, "E", 0.0, strict=True)
+    rho_amb = check_bounded(rho0, "rho0", 0.0, strict=True)
+    tf, p_amb, r_arr = _check_time_pressure_radii(t, p_ambient, r)
+    sim, alpha = _similarity(g, j)
+    shape = r_arr.shape
+    rs = r_arr.reshape(-1)
+    rho = np.full_like(rs, rho_amb)
+    vel = np.zeros_like(rs)
+    pres = np.full_like(rs, p_amb)
+    u = np.full_like(rs, p_amb / ((g - 1.0) * rho_amb))
+    if tf == 0.0:
+        radius = 0.0
+    else:
+        radius = (e_blast * tf * tf / (alpha * rho_amb)) ** (1.0 / (j + 2))
+        _fill_blast(sim, rs, radius, tf, rho_amb, g, j, (rho, vel, pres, u))
+    return {
+        "rho": rho.reshape(shape),
+        "v": vel.reshape(shape),
+        "pressure": pres.reshape(shape),
+        "u": u.reshape(shape),
+        "R_shock": float(radius),
+    }
+
+
+def _check_time_pressure_radii(t, p_ambient, r):
+    """Return ``t``, ``p_ambient`` as floats and ``r`` as a float64 array, checked."""
     try:
         tf = float(t)
         p_amb = float(p_ambient)
@@ -478,42 +470,33 @@ def sedov(r, t, E, rho0, gamma, dim, *, p_ambient=0.0):
         raise ValueError(
             f"r has negative entries (min {r_arr.min()!r}); pass distances |x - centre|"
         )
+    return tf, p_amb, r_arr
 
-    sim, alpha = _similarity(g, j)
-    shape = r_arr.shape
-    rs = r_arr.reshape(-1)
-    rho = np.full_like(rs, rho_amb)
-    vel = np.zeros_like(rs)
-    pres = np.full_like(rs, p_amb)
-    u = np.full_like(rs, p_amb / ((g - 1.0) * rho_amb))
-    if tf == 0.0:
-        radius = 0.0
-    else:
-        radius = (e_blast * tf * tf / (alpha * rho_amb)) ** (1.0 / (j + 2))
-        u_shock = 2.0 * radius / ((j + 2) * tf)
-        rho2 = rho_amb * sim.b
-        v2 = 2.0 * u_shock / (g + 1.0)
-        p2 = 2.0 * rho_amb * u_shock**2 / (g + 1.0)
-        inside = (rs > 0.0) & (rs <= radius)
-        centre = rs == 0.0
-        if np.any(inside):
-            ln_lam = np.minimum(np.log(rs[inside] / radius), 0.0)
-            y = sim.solve_y(ln_lam)
-            _, _, ln_g, ln_h, _ = sim.logs(y)
-            rho[inside] = rho2 * np.exp(ln_g)
-            vel[inside] = v2 * sim.a * (sim.v0 + np.exp(y)) * np.exp(ln_lam)
-            pres[inside] = p2 * np.exp(ln_h)
-            with np.errstate(over="ignore"):
-                u[inside] = p2 / ((g - 1.0) * rho2) * np.exp(ln_h - ln_g)
-        if np.any(centre):
-            rho[centre] = 0.0
-            vel[centre] = 0.0
-            pres[centre] = p2 * math.exp(sim.centre_ln_h())
-            u[centre] = np.inf
-    return {
-        "rho": rho.reshape(shape),
-        "v": vel.reshape(shape),
-        "pressure": pres.reshape(shape),
-        "u": u.reshape(shape),
-        "R_shock": float(radius),
-    }
+
+def _fill_blast(sim, rs, radius, tf, rho_amb, g, j, out):
+    """Write the similarity solution into ``out = (rho, v, P, u)`` where ``0 <= rs <= radius``.
+
+    The solution is scaled by the post-shock state (``rho2``, ``v2``, ``p2``)
+    of a shock at ``radius`` moving at ``U = 2 radius / ((j + 2) t)``.
+    """
+    rho, vel, pres, u = out
+    u_shock = 2.0 * radius / ((j + 2) * tf)
+    rho2 = rho_amb * sim.b
+    v2 = 2.0 * u_shock / (g + 1.0)
+    p2 = 2.0 * rho_amb * u_shock**2 / (g + 1.0)
+    inside = (rs > 0.0) & (rs <= radius)
+    centre = rs == 0.0
+    if np.any(inside):
+        ln_lam = np.minimum(np.log(rs[inside] / radius), 0.0)
+        y = sim.solve_y(ln_lam)
+        _, _, ln_g, ln_h, _ = sim.logs(y)
+        rho[inside] = rho2 * np.exp(ln_g)
+        vel[inside] = v2 * sim.a * (sim.v0 + np.exp(y)) * np.exp(ln_lam)
+        pres[inside] = p2 * np.exp(ln_h)
+        with np.errstate(over="ignore"):
+            u[inside] = p2 / ((g - 1.0) * rho2) * np.exp(ln_h - ln_g)
+    if np.any(centre):
+        rho[centre] = 0.0
+        vel[centre] = 0.0
+        pres[centre] = p2 * math.exp(sim.centre_ln_h())
+        u[centre] = np.inf

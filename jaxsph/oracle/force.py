@@ -1,34 +1,29 @@
-"""Force loop (loop 2), ``equations.md`` §4.
+"""The force loop (loop 2), ``equations.md`` §4: C twin ``runner_force.c``.
 
 For every pair with ``0 < r < max(H_i, H_j)`` the symmetric Minimal-SPH pair term
 (`iact.force`) adds to ``a_hydro``, ``u_dt`` and the h rate of the row particle;
-``v_sig`` starts at ``2 c_i`` and takes the maximum over the same pairs. Sums are
-gathers along the neighbour axis of a `cells.Neighbours` table (sorted order);
-`force_loop` wraps that for a `State` in its own order, `force_loop_brute` is the
-O(N²) twin for tests.
+``v_sig`` starts at ``2 c_i`` and takes the maximum over the same pairs; end force
+turns the h-rate sum into ``h_dt``. Sums are gathers along the neighbour axis of
+the tables (`pairs`, cell-sorted order).
 """
 
 from __future__ import annotations
 
-import functools
-
-import jax
 import jax.numpy as jnp
 
-from jaxsph.oracle import cells, hydro, iact, kernels
-from jaxsph.oracle.density import Pairs, _unpermute, brute_pairs, pair_geometry, rowwise
-from jaxsph.oracle.state import Params, State
+from jaxsph.oracle import hydro, iact, kernels
+from jaxsph.oracle.pairs import Pairs, rowwise
 
 #: Particle quantities the pair term reads from the neighbour, in gather order.
 FORCE_FIELDS = ("h", "m", "rho", "pressure", "soundspeed", "f_gradh", "balsara")
 
 
-def force_sums(pairs: Pairs, v, parts: dict, dim: int, kernel: str) -> dict:
-    """Force-loop sums over the neighbour tables (``equations.md`` §4, before end force).
+def force_loop(pairs: Pairs, v, parts: dict, dim: int, kernel: str) -> dict:
+    """Run the force loop with end force over the neighbour tables (``equations.md`` §4).
 
     Parameters
     ----------
-    pairs : density.Pairs
+    pairs : pairs.Pairs
         Pair geometry.
     v : array, shape (N, 3)
         Predicted velocities (sorted order).
@@ -42,8 +37,7 @@ def force_sums(pairs: Pairs, v, parts: dict, dim: int, kernel: str) -> dict:
     Returns
     -------
     dict of array
-        ``a_hydro`` (N, 3), ``u_dt``, ``h_dt_sum`` (multiply by h/d in end force)
-        and ``v_sig`` (N,).
+        ``a_hydro`` (N, 3), ``u_dt``, ``h_dt`` and ``v_sig`` (N,).
     """
     # Neighbour fields and the active velocity components (`iact`), one gather per pair.
     table = jnp.stack([parts[k] for k in FORCE_FIELDS] + [v[:, k] for k in range(dim)], axis=1)
@@ -68,69 +62,5 @@ def force_sums(pairs: Pairs, v, parts: dict, dim: int, kernel: str) -> dict:
 
     out = rowwise(pairs, one)
     out["v_sig"] = jnp.maximum(2.0 * parts["soundspeed"], out.pop("v_sig_pairs"))
-    return out
-
-
-def _parts(state: State) -> dict:
-    return {k: getattr(state, k) for k in FORCE_FIELDS}
-
-
-@functools.partial(jax.jit, static_argnames=("grid",))
-def _force_impl(state: State, params: Params, grid):
-    box = jnp.asarray(params.box, jnp.float64)
-    s = cells.search_radius(state.h, params.dim, params.kernel, grid.search_margin)
-    nb = cells.build(state.x, s, box, grid, params.dim)
-    o = nb.order
-    pairs = pair_geometry(state.x[o], nb, box, params.dim, grid.row_chunk_pairs)
-    parts = {k: a[o] for k, a in _parts(state).items()}
-    out = force_sums(pairs, state.v[o], parts, params.dim, params.kernel)
-    out["h_dt"] = hydro.end_force(out.pop("h_dt_sum"), parts["h"], params.dim)
-    out = {k: _unpermute(a, o) for k, a in out.items()}
-    return state.replace(**out, error=state.error | nb.error)
-
-
-def force_loop(state: State, params: Params, grid=None) -> State:
-    """Force loop plus end force on a State (own order), ``equations.md`` §4.
-
-    The state must hold the density and prepare-force fields (``rho pressure
-    soundspeed f_gradh balsara``) at its h, e.g. from `integrate.initialise`.
-
-    Parameters
-    ----------
-    state : State
-        Particles.
-    params : Params
-        Run parameters.
-    grid : cells.CellGrid, optional
-        Capacities; measured on the host when omitted.
-
-    Returns
-    -------
-    State
-        With ``a_hydro u_dt h_dt v_sig`` set and overflow bits in ``error``.
-    """
-    if grid is None:
-        grid = cells.allocate(state.x, state.h, params.box, params.dim, params.kernel)
-    return _force_impl(state, params, grid)
-
-
-@jax.jit
-def force_loop_brute(state: State, params: Params) -> dict:
-    """O(N²) twin of `force_loop` (tests): every pair, the same pair term.
-
-    Parameters
-    ----------
-    state : State
-        Particles with the prepare-force fields set.
-    params : Params
-        Run parameters.
-
-    Returns
-    -------
-    dict of array
-        ``a_hydro u_dt h_dt v_sig`` in the state's order.
-    """
-    pairs = brute_pairs(state.x, params.box, params.dim)
-    out = force_sums(pairs, state.v, _parts(state), params.dim, params.kernel)
-    out["h_dt"] = hydro.end_force(out.pop("h_dt_sum"), state.h, params.dim)
+    out["h_dt"] = hydro.end_force(out.pop("h_dt_sum"), parts["h"], dim)
     return out

@@ -224,3 +224,8 @@ class Params:
 
 
 _register(Params, meta=("dim", "kernel", "max_h_iterations"))
+
+#: Default of every `Params` field, by name, read from the dataclass: the Python side's
+#: one table of run-parameter defaults (jaxsph.cases' GAMMA, ETA, CFL, ALPHA come from
+#: it; tests/test_defaults.py checks the C engine's refsph_params_default() against it).
+PARAM_DEFAULTS: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(Params)}

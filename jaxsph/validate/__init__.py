@@ -9,21 +9,18 @@ conservation gates, and writes ``<dir>/<case>.ecsv`` (the gate table) and
 from __future__ import annotations
 
 import dataclasses
-import datetime
-import platform
-import shlex
-import sys
 from pathlib import Path
 
-import numpy as np
-
+from jaxsph.cases import CASES
 from jaxsph.compilation import release_compiled_programs
 from jaxsph.validate import sedov as sedov_gates
 from jaxsph.validate import sod as sod_gates
 from jaxsph.validate.gates import Gate, load_thresholds
 from jaxsph.validate.norms import convergence_order
+from jaxsph.validate.results import provenance, write_ecsv, write_results_md
+from jaxsph.validate.runs import exact_problem, measure, run_case
 
-ALL_CASES = ("sod_1d", "sod_2d", "sod_3d", "sedov_1d", "sedov_2d", "sedov_3d")
+ALL_CASES = tuple(CASES)  # the case table of jaxsph.cases, in its order
 ENGINES = ("jax", "c")
 
 
@@ -71,26 +68,6 @@ def _conservation_gates(cons: dict, thresholds: dict) -> list[Gate]:
     ]
 
 
-def _problem(info, t):
-    ref = info.reference
-    if info.kind == "sod":
-        return sod_gates.SodProblem(tuple(ref["left"]), tuple(ref["right"]),
-                                    float(ref["gamma"]), float(ref["x0"]), float(t))
-    spacing = float(info.box[0]) / info.n
-    return sedov_gates.SedovProblem(float(ref["E0"]), float(ref["rho0"]), float(ref["gamma"]),
-                                    int(info.dim), tuple(ref["centre"]), float(t), spacing)
-
-
-def _run(case, engine, size, threads, mode, progress, **overrides):
-    from jaxsph import cases, simulate
-
-    state, params, info = cases.build_ics(case, size=size, **overrides)
-    result = simulate.run(state, params, engine=engine, t_end=info.t_end, threads=threads,
-                          mode=mode, snapshots=0, progress=progress,
-                          desc=f"{case} [{engine}]")
-    return result, info
-
-
 def validate_case(case: str, engine: str = "jax", size: str = "ci", outdir="validation_out",
                   threads: int = 1, mode: str = "symmetric", progress: bool = True,
                   write: bool = True) -> CaseReport:
@@ -124,21 +101,20 @@ def validate_case(case: str, engine: str = "jax", size: str = "ci", outdir="vali
     if engine not in ENGINES:
         raise ValueError(f"engine is {engine!r}, must be 'jax' or 'c'")
     thresholds = load_thresholds(case, engine=engine, size=size)
-    result, info = _run(case, engine, size, threads, mode, progress)
+    result, info = run_case(case, engine, size, threads, mode, progress)
     final = result.state.to_numpy()
-    prob = _problem(info, result.t)
+    prob = exact_problem(info, result.t)
+    m = measure(final, prob)
     if info.kind == "sod":
-        m = sod_gates.measure(final, prob)
         if info.dim == 1:
             # Convergence: the same case at half the resolution (cases.md: order >= 0.5).
-            half, _ = _run(case, engine, size, threads, mode, progress, n=info.n // 2)
-            m_half = sod_gates.measure(half.state.to_numpy(), prob)
+            half, _ = run_case(case, engine, size, threads, mode, progress, n=info.n // 2)
+            m_half = measure(half.state.to_numpy(), prob)
             m["l1_rho_half"] = m_half["l1_rho"]
             m["order_rho"] = convergence_order([info.n // 2, info.n],
                                                [m_half["l1_rho"], m["l1_rho"]])
         rows = sod_gates.gates(m, thresholds)
     else:
-        m = sedov_gates.measure(final, prob)
         rows = sedov_gates.gates(m, thresholds)
     rows += _conservation_gates(result.conservation, thresholds)
     report = CaseReport(case, engine, size, int(final["m"].size), result.n_steps, result.wall,
@@ -153,60 +129,6 @@ def validate_case(case: str, engine: str = "jax", size: str = "ci", outdir="vali
         (sod_gates if info.kind == "sod" else sedov_gates).plot(final, prob, png, title)
         report.files.append(png)
     return report
-
-
-def _provenance() -> dict:
-    import jax
-
-    return {
-        "command": " ".join(shlex.quote(a) for a in sys.argv),
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "machine": f"{platform.node()} {platform.machine()} {platform.processor()}".strip(),
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-        "numpy": np.__version__,
-    }
-
-
-def write_ecsv(report: CaseReport, path) -> Path:
-    """Write the gate table of one report as ECSV (astropy), atomically.
-
-    Parameters
-    ----------
-    report : CaseReport
-        The report.
-    path : str or Path
-        Output file.
-
-    Returns
-    -------
-    Path
-        The file written.
-    """
-    import os
-    import tempfile
-
-    from astropy.table import Table
-
-    t = Table(
-        rows=[(g.name, g.measured, g.op, g.threshold, g.unit, g.passed, g.description)
-              for g in report.gates],
-        names=("gate", "measured", "op", "threshold", "unit", "passed", "description"),
-    )
-    t.meta.update(_provenance())
-    t.meta.update(case=report.case, engine=report.engine, size=report.size,
-                  n_particles=report.n_particles, n_steps=report.n_steps,
-                  wall_s=round(report.wall, 3))
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    os.close(fd)
-    try:
-        t.write(tmp, format="ascii.ecsv", overwrite=True)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def validate_all(outdir, size: str = "ci", progress: bool = True, results_md=None,
@@ -234,8 +156,6 @@ def validate_all(outdir, size: str = "ci", progress: bool = True, results_md=Non
     bool
         True when every gate of every run passed.
     """
-    from jaxsph.validate.results import write_results_md
-
     reports = []
     for case in cases:
         for engine in engines:
@@ -253,5 +173,5 @@ def validate_all(outdir, size: str = "ci", progress: bool = True, results_md=Non
             print(f"convergence {case}: " + ", ".join(
                 f"{k} order {p:.2f}" for k, p in s.orders.items()))
     if results_md is not None:
-        write_results_md(reports, Path(results_md), Path(outdir), _provenance(), studies)
+        write_results_md(reports, Path(results_md), Path(outdir), provenance(), studies)
     return all(r.passed for r in reports)

@@ -1,7 +1,7 @@
 """Convergence study of ``jaxsph validate --all``: L1 norms against resolution.
 
-``sod_1d`` runs at four resolutions, ``sod_3d`` and ``sedov_3d`` at two (issue 4),
-each to its end time; the L1 norms of each run against the exact solution and the
+``sod_1d`` runs at four resolutions, ``sod_3d`` and ``sedov_3d`` at two, each to
+its end time; the L1 norms of each run against the exact solution and the
 least-squares order ``p`` of ``L1 ∝ n^-p`` go into ``validation/RESULTS.md``.
 
 The study runs on one engine (the C engine by default: it is the faster, and the
@@ -17,6 +17,7 @@ import dataclasses
 import time
 
 from jaxsph.validate.norms import convergence_order
+from jaxsph.validate.runs import exact_problem, measure, run_case
 
 #: Resolutions ``n`` of each study (particles per unit length of the dense lattice).
 #: Sod 1D needs n divisible by 8 (its n/8 right side), 3D Sod by 4 (BCC n/4 cells).
@@ -61,24 +62,15 @@ def run_study(case: str, engine: str = "c", resolutions=None, threads: int = 1,
     -------
     Study
     """
-    from jaxsph import validate as v
-    from jaxsph.validate import sedov as sedov_gates
-    from jaxsph.validate import sod as sod_gates
-
     resolutions = tuple(resolutions or STUDY[case])
     t0 = time.perf_counter()
     norms: dict[str, list[float]] = {}
     counts = []
     for n in resolutions:
-        result, info = v._run(case, engine, "ci", threads, "symmetric", progress, n=n)
+        result, info = run_case(case, engine, "ci", threads, "symmetric", progress, n=n)
         final = result.state.to_numpy()
-        prob = v._problem(info, result.t)
-        if info.kind == "sod":
-            m = sod_gates.measure(final, prob)
-            keys = ("l1_rho", "l1_pressure", "l1_v")
-        else:
-            m = sedov_gates.measure(final, prob)
-            keys = ("l1_rho",)
+        m = measure(final, exact_problem(info, result.t))
+        keys = ("l1_rho", "l1_pressure", "l1_v") if info.kind == "sod" else ("l1_rho",)
         for k in keys:
             norms.setdefault(k, []).append(float(m[k]))
         counts.append(int(final["m"].size))

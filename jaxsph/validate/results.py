@@ -1,10 +1,68 @@
-"""The Markdown results table of ``jaxsph validate --all`` (``validation/RESULTS.md``)."""
+"""The files of ``jaxsph validate``: per-run gate tables (ECSV) and the results table.
+
+``<dir>/<case>.ecsv`` holds one run's gates with the provenance of the run;
+``validation/RESULTS.md`` (``jaxsph validate --all --results``) tabulates every
+run, gate and convergence study. Both are written atomically.
+"""
 
 from __future__ import annotations
 
-import os
+import datetime
+import platform
+import shlex
 import shutil
+import sys
 from pathlib import Path
+
+import numpy as np
+
+from jaxsph.files import atomic_path, write_text
+
+
+def provenance() -> dict:
+    """Return the command, date (UTC), machine and versions that produced the results."""
+    import jax
+
+    return {
+        "command": " ".join(shlex.quote(a) for a in sys.argv),
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "machine": f"{platform.node()} {platform.machine()} {platform.processor()}".strip(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "numpy": np.__version__,
+    }
+
+
+def write_ecsv(report, path) -> Path:
+    """Write the gate table of one report as ECSV (astropy), atomically.
+
+    Parameters
+    ----------
+    report : CaseReport
+        The report.
+    path : str or Path
+        Output file.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    from astropy.table import Table
+
+    t = Table(
+        rows=[(g.name, g.measured, g.op, g.threshold, g.unit, g.passed, g.description)
+              for g in report.gates],
+        names=("gate", "measured", "op", "threshold", "unit", "passed", "description"),
+    )
+    t.meta.update(provenance())
+    t.meta.update(case=report.case, engine=report.engine, size=report.size,
+                  n_particles=report.n_particles, n_steps=report.n_steps,
+                  wall_s=round(report.wall, 3))
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        t.write(tmp, format="ascii.ecsv", overwrite=True)
+    return path
 
 
 def write_results_md(reports, path: Path, outdir: Path, provenance: dict,
@@ -73,7 +131,4 @@ def write_results_md(reports, path: Path, outdir: Path, provenance: dict,
                 dest = plots / f"{r.case}_{r.engine}.png"
                 shutil.copyfile(f, dest)
                 lines.append(f"![{r.case} {r.engine}](plots/{dest.name})")
-    tmp = path.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_text(path, "\n".join(lines) + "\n")

@@ -12,6 +12,7 @@ import dataclasses
 import numpy as np
 
 from jaxsph.analytic import sedov
+from jaxsph.files import save_figure
 from jaxsph.validate.gates import Gate
 from jaxsph.validate.norms import binned_mean
 
@@ -154,7 +155,7 @@ def plot(final: dict, prob: SedovProblem, path, title: str = "") -> None:
     prob : SedovProblem
         The problem.
     path : str or Path
-        Output PNG.
+        Output PNG, written atomically.
     title : str
         Figure title.
     """
@@ -184,5 +185,5 @@ def plot(final: dict, prob: SedovProblem, path, title: str = "") -> None:
         ax.set_ylabel(label)
     axes[0].legend(loc="upper left")
     fig.suptitle(title)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

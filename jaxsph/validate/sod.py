@@ -11,6 +11,7 @@ import dataclasses
 import numpy as np
 
 from jaxsph.analytic import riemann, star_state
+from jaxsph.files import save_figure
 from jaxsph.validate.gates import Gate
 from jaxsph.validate.norms import crossing, l1_norm
 
@@ -189,7 +190,7 @@ def plot(final: dict, prob: SodProblem, path, title: str = "") -> None:
     prob : SodProblem
         The problem.
     path : str or Path
-        Output PNG.
+        Output PNG, written atomically.
     title : str
         Figure title.
     """
@@ -209,5 +210,5 @@ def plot(final: dict, prob: SodProblem, path, title: str = "") -> None:
         ax.set_ylabel(label)
     axes[0].legend(loc="upper right")
     fig.suptitle(title)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

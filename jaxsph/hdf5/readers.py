@@ -1,0 +1,379 @@
+"""Readers of SWIFT-format initial conditions and snapshots (``formats.md``).
+
+The readers take SWIFT's IC names and the snapshot names alike, so any
+snapshot can restart a run. Every problem with a file raises `ICError` (a
+``ValueError``) with one line that names the file, the group, dataset or
+attribute, and the particle id where there is one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+
+import numpy as np
+
+from jaxsph import checks
+from jaxsph.checks import InputError
+from jaxsph.hdf5.layout import GAS_GROUP, IC_ROWS, STATE_ROWS
+from jaxsph.units import CGS, UnitSystem
+
+
+class ICError(InputError):
+    """A file that cannot be read as initial conditions or a snapshot."""
+
+
+def _fail(path, msg: str, field: str | None = None, particle_id: int | None = None):
+    return ICError(f"{os.fspath(path)}: {msg}", field=field, particle_id=particle_id)
+
+
+@contextlib.contextmanager
+def _open(path):
+    """Open ``path`` for reading, turning every h5py failure into `ICError`."""
+    import h5py
+
+    spath = os.fspath(path)
+    if not os.path.exists(spath):
+        raise _fail(path, "no such file")
+    if os.path.isdir(spath):
+        raise _fail(path, "is a directory, not an HDF5 file")
+    try:
+        f = h5py.File(spath, "r")
+    except OSError as err:
+        raise _fail(path, f"not a readable HDF5 file (truncated or another format): "
+                          f"{_oneline(err)}") from None
+    try:
+        yield f
+    finally:
+        with contextlib.suppress(Exception):
+            f.close()
+
+
+def _oneline(err) -> str:
+    return " ".join(str(err).split())
+
+
+def _attr(path, group, name: str, required: bool = True, default=None):
+    where = f"/{group.name.strip('/')}"
+    try:
+        if name not in group.attrs:
+            if required:
+                raise _fail(path, f"{where} attribute {name} is missing")
+            return default
+        return group.attrs[name]
+    except OSError as err:
+        raise _fail(path, f"cannot read {where} attribute {name}: {_oneline(err)}") from None
+
+
+def _group(path, f, name: str, required: bool = True):
+    try:
+        if name not in f:
+            if required:
+                raise _fail(path, f"group /{name} is missing")
+            return None
+        return f[name]
+    except (OSError, KeyError) as err:
+        raise _fail(path, f"cannot read group /{name}: {_oneline(err)}") from None
+
+
+def _ints(path, where: str, value) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(value))
+    if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.number):
+        raise _fail(path, f"{where} is {arr.tolist()!r}, must be a list of integers")
+    if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
+        raise _fail(path, f"{where} is {arr.tolist()!r}, must be integers")
+    return arr.astype(np.int64)
+
+
+def _read_header(path, f) -> dict:
+    """Read and check ``/Header`` and ``/Units``: box, dim, N, time, code, units."""
+    hdr = _group(path, f, "Header")
+    box = _header_box(path, hdr)
+    n = _header_gas_count(path, hdr)
+    _check_header_flags(path, hdr)
+    dim = _attr(path, hdr, "Dimension", required=False)
+    if dim is None:
+        dim = 3
+    else:
+        d = _ints(path, "/Header attribute Dimension", dim)
+        if d.size != 1 or int(d[0]) not in (1, 2, 3):
+            raise _fail(path, f"/Header attribute Dimension is {d.tolist()}, must be 1, 2 or 3",
+                        field="dim")
+        dim = int(d[0])
+    time = _attr(path, hdr, "Time", required=False, default=0.0)
+    time = np.atleast_1d(np.asarray(time, dtype=np.float64))
+    if time.size != 1 or not np.isfinite(time[0]):
+        raise _fail(path, f"/Header attribute Time is {time.tolist()}, must be one finite number")
+    code = _attr(path, hdr, "Code", required=False, default="")
+    if isinstance(code, bytes):
+        code = code.decode("utf-8", "replace")
+    return dict(box=box, dim=dim, n=n, time=float(time[0]), code=str(code),
+                units=_read_units(path, f), header=hdr)
+
+
+def _header_box(path, hdr) -> np.ndarray:
+    """Return ``BoxSize`` as 3 sides (a scalar is a cube), checked finite and > 0."""
+    box = np.atleast_1d(np.asarray(_attr(path, hdr, "BoxSize")))
+    if box.shape not in ((1,), (3,)) or not np.issubdtype(box.dtype, np.number):
+        raise _fail(path, f"/Header attribute BoxSize is {box.tolist()!r}, must be 1 or 3 numbers")
+    box = np.broadcast_to(box.astype(np.float64), (3,)).copy()
+    if not np.all(np.isfinite(box)) or np.any(box <= 0):
+        raise _fail(path, f"/Header attribute BoxSize is {box.tolist()}, must be finite and > 0",
+                    field="box")
+    return box
+
+
+def _header_gas_count(path, hdr) -> int:
+    """Return the number of gas particles, refusing files with other particle types."""
+    total = _ints(path, "/Header attribute NumPart_Total", _attr(path, hdr, "NumPart_Total"))
+    if total.size not in (6, 7):
+        raise _fail(path, f"/Header attribute NumPart_Total has {total.size} entries, "
+                          "must be 6 or 7")
+    high = _attr(path, hdr, "NumPart_Total_HighWord", required=False)
+    high = (np.zeros_like(total) if high is None else
+            _ints(path, "/Header attribute NumPart_Total_HighWord", high))
+    if high.size != total.size:
+        raise _fail(path, f"/Header attribute NumPart_Total_HighWord has {high.size} entries, "
+                          f"NumPart_Total has {total.size}")
+    counts = total + (high << 32)
+    if np.any(counts < 0):
+        raise _fail(path, f"/Header attribute NumPart_Total is {counts.tolist()}, must be >= 0")
+    other = np.flatnonzero(counts[1:])
+    if other.size:
+        k = int(other[0]) + 1
+        raise _fail(path, f"/Header attribute NumPart_Total[{k}] is {counts[k]}: the file has "
+                          f"PartType{k} particles, jaxsph reads gas (PartType0) only")
+    return int(counts[0])
+
+
+def _check_header_flags(path, hdr) -> None:
+    """Refuse entropy initial conditions and multi-file snapshots."""
+    flag = _attr(path, hdr, "Flag_Entropy_ICs", required=False, default=0)
+    flag = _ints(path, "/Header attribute Flag_Entropy_ICs", flag)
+    if flag.size == 0 or flag[0] != 0:
+        raise _fail(path, f"/Header attribute Flag_Entropy_ICs is {flag.tolist()}, must be 0 "
+                          "(InternalEnergy holds specific internal energies, not entropies)")
+    nfiles = _attr(path, hdr, "NumFilesPerSnapshot", required=False)
+    if nfiles is not None:
+        nf = _ints(path, "/Header attribute NumFilesPerSnapshot", nfiles)
+        if nf.size != 1 or nf[0] != 1:
+            raise _fail(path, f"/Header attribute NumFilesPerSnapshot is {nf.tolist()}, must be 1 "
+                              "(multi-file snapshots are not supported)")
+
+
+def _read_units(path, f) -> UnitSystem:
+    """Return the code units of ``/Units`` (cgs where the group is absent)."""
+    units_group = _group(path, f, "Units", required=False)
+    if units_group is None:
+        return CGS
+    try:
+        return UnitSystem.from_hdf5_attrs(units_group.attrs)
+    except ValueError as err:
+        raise _fail(path, str(err)) from None
+
+
+def _dataset(path, gas, names: tuple[str, ...], n: int, cols: int | None, kind: str,
+             required: bool = True):
+    """Read the first present of ``names`` from ``/PartType0`` as a checked array."""
+    name = next((nm for nm in names if nm in gas), None)
+    if name is None:
+        if required:
+            alts = " or ".join(f"/PartType0/{nm}" for nm in names)
+            raise _fail(path, f"dataset {alts} is missing", field=None)
+        return None, None
+    where = f"/PartType0/{name}"
+    try:
+        ds = gas[name]
+        shape, dtype = ds.shape, ds.dtype
+    except (OSError, KeyError, TypeError) as err:
+        raise _fail(path, f"cannot read {where}: {_oneline(err)}") from None
+    want = (n,) if cols is None else (n, cols)
+    if shape != want:
+        wtxt = "(N,)" if cols is None else f"(N, {cols})"
+        raise _fail(path, f"{where} has shape {shape}, must be {wtxt} = {want} "
+                          f"(N = {n} from /Header NumPart_Total[0])")
+    if kind == "f" and dtype.kind != "f":
+        raise _fail(path, f"{where} has dtype {dtype}, must be floating point")
+    if kind == "i" and dtype.kind not in "iu":
+        raise _fail(path, f"{where} has dtype {dtype}, must be an integer type")
+    try:
+        data = ds[()]
+    except (OSError, ValueError, TypeError) as err:
+        raise _fail(path, f"cannot read {where} (truncated file?): {_oneline(err)}") from None
+    if kind == "f":
+        data = np.asarray(data, dtype=np.float64)
+    else:
+        if data.dtype.kind == "u" and data.size and data.max() > np.iinfo(np.int64).max:
+            i = int(np.argmax(data))
+            raise _fail(path, f"{where}: id {data[i]} is larger than 2^63 - 1", field="id")
+        data = np.asarray(data).astype(np.int64)
+    return data, where
+
+
+def _read_ic_arrays(path, f, hdr, kernel: str):
+    gas = _group(path, f, GAS_GROUP)
+    n = hdr["n"]
+    if n == 0:
+        raise _fail(path, "no particles (/Header NumPart_Total[0] = 0), need at least one",
+                    field="x")
+    arrays, where = {}, {}
+    for row in IC_ROWS:
+        names = (row.ic_dataset, row.dataset) if row.ic_dataset != row.dataset else (row.dataset,)
+        cols = 3 if row.field in ("x", "v") else None
+        arrays[row.field], where[row.field] = _dataset(path, gas, names, n, cols,
+                                                       "i" if row.field == "id" else "f")
+    try:
+        checks.check_particles(arrays["x"], arrays["v"], arrays["m"], arrays["h"], arrays["u"],
+                               arrays["id"], hdr["box"], hdr["dim"], kernel)
+    except InputError as err:
+        loc = where.get(err.field, "/PartType0")
+        if err.field in ("x", "v") and str(err).startswith("Dimension"):
+            loc = f"{loc} (/Header attribute Dimension)"
+        raise _fail(path, f"{loc}: {err}", field=err.field, particle_id=err.particle_id) from None
+    return gas, arrays
+
+
+def _meta(hdr) -> dict:
+    return dict(box=hdr["box"], dim=hdr["dim"], units=hdr["units"], time=hdr["time"],
+                code=hdr["code"])
+
+
+def read_ics(path, kernel: str = "cubic_spline"):
+    """Read SWIFT-format initial conditions (or any snapshot) into a fresh State.
+
+    Accepts SWIFT's IC names (``SmoothingLength``, ``InternalEnergy``) and the
+    snapshot names (``SmoothingLengths``, ``InternalEnergies``); ``BoxSize`` a
+    scalar or 3 values; ``NumPart_Total`` with 6 or 7 entries (plus the
+    optional ``NumPart_Total_HighWord``); float32 or float64 datasets; any
+    integer ``ParticleIDs``; an optional ``Dimension`` (default 3, and the data
+    must agree with it: components beyond it are 0). ``Flag_Entropy_ICs`` must be
+    0. ``/Units`` is optional (cgs). Values are returned in the file's units.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The HDF5 file.
+    kernel : str
+        The kernel the run will use, for the search-radius check
+        (``gamma_K h < L/2``).
+
+    Returns
+    -------
+    state : State
+        ``x v m h u id`` from the file, derived fields 0, ``t`` = ``/Header Time``
+        (0 if absent).
+    meta : dict
+        ``box`` (numpy (3,)), ``dim`` (int), ``units`` (`UnitSystem`, the five
+        cgs units), ``time`` (float), ``code`` (``/Header Code``, "" if absent).
+    """
+    from jaxsph.oracle.state import State
+
+    with _open(path) as f:
+        hdr = _read_header(path, f)
+        _, a = _read_ic_arrays(path, f, hdr, kernel)
+    state = State.from_arrays(a["x"], a["v"], a["m"], a["h"], a["u"], id=a["id"], t=hdr["time"])
+    return state, _meta(hdr)
+
+
+def _attrs_dict(group) -> dict:
+    out = {}
+    if group is None:
+        return out
+    for k, v in group.attrs.items():
+        if isinstance(v, np.generic) or (isinstance(v, np.ndarray) and v.ndim == 0):
+            v = v.item()
+        if isinstance(v, bytes):
+            v = v.decode("utf-8", "replace")
+        out[k] = v
+    return out
+
+
+def _params_from(parameters: dict):
+    """Rebuild `Params` from a ``/Parameters`` group written by `write_snapshot`."""
+    from jaxsph.oracle.state import Params
+
+    kwargs = {}
+    for fld in dataclasses.fields(Params):
+        if fld.name not in parameters:
+            return None
+        val = parameters[fld.name]
+        try:
+            if fld.name == "box":
+                if isinstance(val, str):
+                    val = val.replace(",", " ").strip("[]() ").split()
+                val = tuple(float(b) for b in np.asarray(val).reshape(-1))
+            elif isinstance(fld.default, str):
+                val = str(val)
+            elif isinstance(fld.default, int):
+                val = int(np.asarray(val).reshape(-1)[0])
+            else:
+                val = float(np.asarray(val).reshape(-1)[0])
+        except (TypeError, ValueError):
+            return None
+        kwargs[fld.name] = val
+    try:
+        return Params(**kwargs)
+    except (TypeError, ValueError):
+        return None
+
+
+def read_snapshot(path):
+    """Read a snapshot written by `write_snapshot` (or by SWIFT) back into a State.
+
+    The IC fields are required and checked as in `read_ics`; every other particle
+    field of `HDF5_FIELDS` is read when present and 0 otherwise (SWIFT snapshots
+    lack most of them). ``dt`` and ``error`` come from the header attributes
+    ``TimeStep`` (default inf) and ``ErrorCode`` (default 0). A file written by
+    `write_snapshot` gives the state back exactly.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The snapshot.
+
+    Returns
+    -------
+    state : State
+        Every particle field, ``t``, ``dt`` and ``error``.
+    meta : dict
+        As `read_ics`, plus ``params`` (`Params` rebuilt from ``/Parameters``,
+        ``None`` if the file was not written by jaxsph), ``parameters`` and
+        ``hydro_scheme`` (the groups' attributes as dicts), ``gamma`` (the
+        adiabatic index used for ``Entropies``, 5/3 if absent) and ``absent``
+        (the fields not in the file, set to 0).
+    """
+    import jax.numpy as jnp
+
+    from jaxsph.oracle.state import State
+
+    with _open(path) as f:
+        hdr = _read_header(path, f)
+        parameters = _attrs_dict(_group(path, f, "Parameters", required=False))
+        hydro = _attrs_dict(_group(path, f, "HydroScheme", required=False))
+        kernel = parameters.get("kernel", "cubic_spline")
+        gas, a = _read_ic_arrays(path, f, hdr, kernel if kernel in checks.KERNELS
+                                 else "cubic_spline")
+        derived, absent = {}, []
+        for row in STATE_ROWS:
+            if row.field in a:
+                continue
+            cols = 3 if row.field in ("a_hydro", "rot_v") else None
+            data, _ = _dataset(path, gas, (row.dataset,), hdr["n"], cols, "f", required=False)
+            if data is None:
+                absent.append(row.field)
+            else:
+                derived[row.field] = data
+        dt = np.atleast_1d(np.asarray(_attr(path, hdr["header"], "TimeStep", required=False,
+                                            default=np.inf), dtype=np.float64))[0]
+        err = np.atleast_1d(np.asarray(_attr(path, hdr["header"], "ErrorCode", required=False,
+                                             default=0)))[0]
+    state = State.from_arrays(a["x"], a["v"], a["m"], a["h"], a["u"], id=a["id"], t=hdr["time"],
+                              **derived)
+    state = state.replace(dt=jnp.asarray(dt, dtype=jnp.float64),
+                          error=jnp.asarray(int(err), dtype=jnp.int32))
+    meta = _meta(hdr)
+    gamma = hydro.get("Adiabatic index", 5.0 / 3.0)
+    meta.update(params=_params_from(parameters), parameters=parameters, hydro_scheme=hydro,
+                gamma=float(np.asarray(gamma).reshape(-1)[0]), absent=tuple(absent))
+    return state, meta
