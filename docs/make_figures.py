@@ -13,8 +13,8 @@ Every picture comes from the tools themselves, nothing is drawn by hand:
     ``jaxsph tasks sedov_3d --threads 2`` (`jaxsph.timeline.draw` through the CLI):
     one step of the C engine, one bar per task.
 ``cells``
-    The oracle's neighbour search (`jaxsph.oracle.cells.allocate`, `jaxsph.oracle.cells.build`) on
-    the initial conditions of ``sedov_2d`` (one grid level) and ``sod_2d`` (two
+    The oracle's neighbour search (`jaxsph.capacities.allocate`,
+    `jaxsph.oracle.cells.build`) on the initial conditions of ``sedov_2d`` (one grid level) and ``sod_2d`` (two
     nested levels): particles coloured by cell, one particle's search radius, its
     stencil of cells and the neighbours its table row holds.
 ``taskgraph``
@@ -115,13 +115,13 @@ def _neighbour_rows(state, params, grid):
     """Search radii and the table row (original indices) of every particle."""
     import jax.numpy as jnp
 
-    from jaxsph.oracle import cells
+    from jaxsph.oracle import brute, cells
 
     s = cells.search_radius(state.h, params.dim, params.kernel, grid.search_margin)
     nb = cells.build(state.x, s, jnp.asarray(params.box), grid, params.dim)
     if int(nb.error):
         raise RuntimeError(f"neighbour search reported error bits {int(nb.error)}")
-    return np.asarray(s), cells.table_rows(nb, state.n)
+    return np.asarray(s), brute.table_rows(nb, state.n)
 
 
 def _draw_grid(ax, ncell, box, lw, colour, zorder):
@@ -142,11 +142,11 @@ def _stencil_patch(ax, cell, ncell, box, **kw):
 
 def _panel_one_level(ax):
     """sedov_2d: one level, the plain cell list."""
-    from jaxsph import cases
-    from jaxsph.oracle import cells, kernels
+    from jaxsph import capacities, cases
+    from jaxsph.oracle import kernels
 
     state, params, _ = cases.build_ics("sedov_2d")
-    grid = cells.allocate(state.x, state.h, params.box, params.dim, params.kernel)
+    grid = capacities.allocate(state.x, state.h, params.box, params.dim, params.kernel)
     (level,) = grid.levels
     s, rows = _neighbour_rows(state, params, grid)
     x = np.asarray(state.x)
@@ -193,11 +193,10 @@ def _panel_one_level(ax):
 
 def _panel_two_levels(ax):
     """sod_2d: two nested levels at the contact x = 1."""
-    from jaxsph import cases
-    from jaxsph.oracle import cells
+    from jaxsph import capacities, cases
 
     state, params, _ = cases.build_ics("sod_2d")
-    grid = cells.allocate(state.x, state.h, params.box, params.dim, params.kernel)
+    grid = capacities.allocate(state.x, state.h, params.box, params.dim, params.kernel)
     fine, coarse = grid.levels
     s, rows = _neighbour_rows(state, params, grid)
     x = np.asarray(state.x)

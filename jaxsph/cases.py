@@ -32,7 +32,7 @@ CFL = PARAM_DEFAULTS["cfl"]
 ALPHA = PARAM_DEFAULTS["alpha"]
 
 #: Sedov xi0 with R(t) = xi0 (E t^2 / rho0)^(1/(d+2)) for gamma = 5/3 (1D: E is the
-#: total over both sides), ``../shared/research/validation.md`` §2.3.
+#: total over both sides), ``docs/cases.md`` §2 (tables computed with mpmath).
 SEDOV_XI0 = {1: 1.1837039890326, 2: 1.1537870875108, 3: 1.1516664179315}
 
 #: Parameters of `Params` a case may override (dim and box are fixed by the lattice).
@@ -253,7 +253,7 @@ def _sod_side(dim: int, k: int, x_lo: float) -> tuple[np.ndarray, float]:
         # lattice at spacing 1/k plus the same lattice shifted by 1/(2k) along both
         # axes. A plain square lattice aligned with the shock gives rho ~ 0.55 and P
         # 7 % high on the plateau (measured, n = 64); this one is within 0.4 %
-        # (docs/cases.md, "Deviations from the shared spec").
+        # (docs/cases.md, "Deviations from SWIFT's set-ups").
         pts = np.concatenate([_grid((k, k // 2), (0.25, 0.25), 1.0 / k),
                               _grid((k, k // 2), (0.75, 0.75), 1.0 / k)])
         pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
@@ -464,7 +464,7 @@ def build_ics(name: str, size: str = "ci", units=None, **overrides):
 
 
 def make_case(name: str, size: str = "ci", units=None, **overrides):
-    """Build a case and initialise it (``interfaces.md``: ``jaxsph.make_case``).
+    """Build a case and initialise it (``docs/conventions.md`` "Interfaces": ``jaxsph.make_case``).
 
     `build_ics` followed by ``jaxsph.driver.initialise`` (density, ghost,
     force and time step at t = 0, ``docs/conventions.md``).

@@ -1,4 +1,4 @@
-"""The ``jaxsph`` command line (``interfaces.md``).
+"""The ``jaxsph`` command line (``docs/conventions.md`` "Interfaces").
 
 Exit codes: 0 success, 1 a check failed, 2 bad input or usage (one line naming
 what is wrong, no traceback).

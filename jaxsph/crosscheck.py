@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from jaxsph.compare import COMPARED_FIELDS, RTOL_FREE, RTOL_LOCKSTEP, compare_states
+from jaxsph.files import write_text
 
 #: What each phase produces, for the phase-by-phase localisation.
 PHASE_FIELDS = {
@@ -113,12 +112,7 @@ class CrosscheckReport:
 
     def write_json(self, path) -> Path:
         """Write the report as JSON, atomically."""
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=path.name, suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            json.dump(self.as_dict(), f, indent=1, default=float)
-        os.replace(tmp, path)
-        return path
+        return write_text(path, json.dumps(self.as_dict(), indent=1, default=float))
 
 
 def _worst(diffs: dict, rtol: float):

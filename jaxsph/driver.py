@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsph import checks
+from jaxsph import capacities, checks
 from jaxsph.compilation import release_compiled_programs, sized_jit
 from jaxsph.oracle import cells, integrate, kernels
 from jaxsph.oracle.integrate import (
@@ -115,7 +115,7 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
              diag: StepDiag | None = None, **kwargs) -> cells.CellGrid:
     """Measure neighbour-search capacities for the next calls (host).
 
-    Measured on the state as it is: the head-room of `cells.allocate` (1.25x
+    Measured on the state as it is: the head-room of `capacities.allocate` (1.25x
     capacities, cells 1.1x the largest search radius) covers the drift of a
     step or more; an overflow later is repaired by the drivers.
 
@@ -131,7 +131,7 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
     diag : StepDiag, optional
         Report of the failed call (measured occupancy, counts, h ratio).
     **kwargs
-        Passed to `cells.allocate` (``search_margin``, ``grid_margin``, ...).
+        Passed to `capacities.allocate` (``search_margin``, ``grid_margin``, ...).
 
     Returns
     -------
@@ -143,7 +143,7 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
         raise TypeError("capacities cannot be measured under jax.jit: pass grid= "
                         "(from jaxsph.driver.allocate(state, params)) to the jitted call")
     margin = kwargs.pop("search_margin", cells.SEARCH_MARGIN)
-    factor = kwargs.get("capacity_factor", cells.CAPACITY_FACTOR)
+    factor = kwargs.get("capacity_factor", capacities.CAPACITY_FACTOR)
     s_min_grid = 0.0
     err = int(_host(diag.error)) if diag is not None else 0
     if previous is not None:
@@ -166,7 +166,7 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
             margin = max(margin * 1.25, margin * ratio * 1.05)
         else:              # the cells became smaller than a search radius
             s_min_grid = min(float(_host(diag.s_max)) * 1.05, half_box)
-    grid = cells.allocate(x, h, np.asarray(params.box, float), params.dim, params.kernel,
+    grid = capacities.allocate(x, h, np.asarray(params.box, float), params.dim, params.kernel,
                           search_margin=margin, previous=previous,
                           min_search_radius=s_min_grid, refine=not overflow, **kwargs)
     # After an overflow the counts are growing: leave more head-room than at the
@@ -178,15 +178,17 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
         measured = zip(grid.levels, *(np.asarray(_host(a)) for a in
                                       (diag.level_count, diag.max_home, diag.max_cum,
                                        diag.max_count)), strict=True)
+        def grown(old, measured, extra=0):
+            return max(old, capacities.bucket(math.ceil(factor * int(measured)) + extra))
+
         levels = []
         for lv, count, home, cum, k in measured:
             levels.append(cells.Level(
                 ncell=lv.ncell,
-                rows=lv.rows if lv.rows == n else min(n, max(lv.rows, cells.bucket(
-                    math.ceil(factor * int(count)) + 4))),
-                home_capacity=max(lv.home_capacity, cells.bucket(math.ceil(factor * int(home)))),
-                cum_capacity=max(lv.cum_capacity, cells.bucket(math.ceil(factor * int(cum)))),
-                max_neighbours=max(lv.max_neighbours, cells.bucket(math.ceil(factor * int(k))))))
+                rows=lv.rows if lv.rows == n else min(n, grown(lv.rows, count, 4)),
+                home_capacity=grown(lv.home_capacity, home),
+                cum_capacity=grown(lv.cum_capacity, cum),
+                max_neighbours=grown(lv.max_neighbours, k)))
         grid = grid.replace(levels=tuple(levels))
     return grid
 

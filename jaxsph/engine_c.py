@@ -1,7 +1,7 @@
 """ctypes binding of the C task engine (``reference_c/``, ``librefsph.so``).
 
 The engine implements the same equations as the JAX oracle (``docs/conventions.md``)
-on a cell grid with tasks, dependencies and conflicts (``engine-c.md``). This module
+on a cell grid with tasks, dependencies and conflicts (``docs/how-it-works.md`` §6). This module
 finds the library, converts a `jaxsph.oracle.state.State` and `jaxsph.oracle.state.Params` to the C
 API of ``reference_c/include/refsph.h``, and reads every field back as numpy arrays
 in the state's particle order::
@@ -31,8 +31,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-#: Status codes of refsph.h.
-OK, EINVAL, ENOMEM, EIO, ETHREAD, ENOCONV = range(6)
+#: Success status of every refsph.h function (REFSPH_OK, fixed by the C API).
+OK = 0
+#: Status code names by value ("EINVAL", ...), read from the library when it loads.
+STATUS: dict[int, str] = {}
 #: Interaction modes by name (refsph.h enum refsph_mode).
 MODES = {"symmetric": 0, "deterministic": 1}
 #: Kernels by name (refsph.h enum refsph_kernel; jaxsph.oracle.state.KERNELS spelling).
@@ -41,8 +43,8 @@ KERNELS = {"cubic_spline": 0, "wendland_c2": 1}
 FIELDS = ("id", "x", "v", "m", "h", "u", "rho", "rho_dh", "wcount", "wcount_dh", "div_v",
           "rot_v", "pressure", "soundspeed", "f_gradh", "balsara", "a_hydro", "u_dt", "h_dt",
           "v_sig")
-#: Task subtypes of the task dump.
-SUBTYPES = ("none", "density", "force")
+#: Task subtypes of the task dump, read from the library when it loads.
+SUBTYPES: tuple[str, ...] = ()
 
 _ENV = "JAXSPH_REFSPH_LIB"
 _LIBNAME = "librefsph.so"
@@ -66,12 +68,21 @@ class _TaskRecord(ctypes.Structure):
                 ("tic", ctypes.c_double), ("toc", ctypes.c_double)]
 
 
-class _Stats(ctypes.Structure):
-    _fields_ = [("wall", ctypes.c_double), ("tasked", ctypes.c_double),
-                ("untasked", ctypes.c_double), ("sched_overhead", ctypes.c_double),
-                ("busy", ctypes.c_double * 64), ("threads", ctypes.c_int),
-                ("ntasks", ctypes.c_int), ("ntasks_by_type", ctypes.c_int * 16),
-                ("rebuilt", ctypes.c_int), ("h_iterations", ctypes.c_int)]
+def _stats_type(max_threads: int, max_task_types: int) -> type:
+    """Make the mirror of ``struct refsph_step_stats`` for the library's array lengths."""
+    fields = [("wall", ctypes.c_double), ("tasked", ctypes.c_double),
+              ("untasked", ctypes.c_double), ("sched_overhead", ctypes.c_double),
+              ("busy", ctypes.c_double * max_threads), ("threads", ctypes.c_int),
+              ("ntasks", ctypes.c_int), ("ntasks_by_type", ctypes.c_int * max_task_types),
+              ("rebuilt", ctypes.c_int), ("h_iterations", ctypes.c_int)]
+    return type("_Stats", (ctypes.Structure,), {"_fields_": fields})
+
+
+#: The mirror of ``struct refsph_step_stats``, made when the library loads (`_stats_type`).
+_Stats: type | None = None
+#: ctypes mirror of each public struct of refsph.h (tests/test_layout.py checks them
+#: against the library's offsetof/sizeof table).
+MIRRORS = {"refsph_params": _Params, "refsph_task_record": _TaskRecord}
 
 
 #: numpy dtype of `Engine.task_dump` records.
@@ -124,12 +135,65 @@ def find_library() -> Path:
 _LIB: ctypes.CDLL | None = None
 
 
+class LibraryMismatch(OSError):
+    """The library found lacks a function this binding needs (an older build)."""
+
+
+def _read_tables(lib: ctypes.CDLL) -> None:
+    """Read the counts and names the binding uses from the library (refsph.h tables)."""
+    global _Stats, SUBTYPES
+    c_int, c_char_p, c_size_t = ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t
+    for name, argtypes, restype in (
+            ("refsph_status_name", [c_int], c_char_p), ("refsph_status_count", [], c_int),
+            ("refsph_max_threads", [], c_int), ("refsph_max_task_types", [], c_int),
+            ("refsph_task_subtype_name", [c_int], c_char_p),
+            ("refsph_task_subtype_count", [], c_int),
+            ("refsph_kernel_gamma", [c_int, c_int], ctypes.c_double),
+            ("refsph_struct_size", [c_char_p], c_size_t),
+            ("refsph_struct_field", [c_char_p, c_size_t, ctypes.POINTER(c_char_p),
+                                     ctypes.POINTER(c_size_t), ctypes.POINTER(c_size_t)], c_int)):
+        try:
+            fn = getattr(lib, name)
+        except AttributeError as exc:
+            raise LibraryMismatch(f"{lib._name} has no {name}: it is older than "
+                                  "jaxsph/engine_c.py; rebuild it") from exc
+        fn.argtypes, fn.restype = argtypes, restype
+    STATUS.clear()
+    STATUS.update({k: lib.refsph_status_name(k).decode()
+                   for k in range(lib.refsph_status_count())})
+    SUBTYPES = tuple(lib.refsph_task_subtype_name(k).decode()
+                     for k in range(lib.refsph_task_subtype_count()))
+    _Stats = _stats_type(lib.refsph_max_threads(), lib.refsph_max_task_types())
+    MIRRORS["refsph_step_stats"] = _Stats
+
+
+def struct_layout(name: str) -> tuple[int, list[tuple[str, int, int]]]:
+    """Return the library's layout of public struct ``name``.
+
+    Returns
+    -------
+    size : int
+        ``sizeof(struct name)`` (0 for an unknown name).
+    fields : list of (field, offset, size)
+        Every field, in declaration order (arrays whole).
+    """
+    lib = _lib()
+    key = name.encode()
+    out = []
+    field, offset, size = ctypes.c_char_p(), ctypes.c_size_t(), ctypes.c_size_t()
+    while lib.refsph_struct_field(key, len(out), ctypes.byref(field), ctypes.byref(offset),
+                                  ctypes.byref(size)) == OK:
+        out.append((field.value.decode(), offset.value, size.value))
+    return int(lib.refsph_struct_size(key)), out
+
+
 def _lib() -> ctypes.CDLL:
-    """Load the library once and declare the prototypes."""
+    """Load the library once, read its tables and declare the prototypes."""
     global _LIB
     if _LIB is not None:
         return _LIB
     lib = ctypes.CDLL(str(find_library()))
+    _read_tables(lib)
     c_int, c_double, c_size_t, c_char_p = ctypes.c_int, ctypes.c_double, ctypes.c_size_t, \
         ctypes.c_char_p
     vp, dp = ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)
@@ -201,9 +265,10 @@ def task_type_names() -> list[str]:
 
 def _raise(code: int, message: str) -> None:
     """Raise the Python exception of a C status code."""
-    if code == EINVAL:
+    name = STATUS.get(code)
+    if name == "EINVAL":
         raise ValueError(message)
-    if code == ENOMEM:
+    if name == "ENOMEM":
         raise MemoryError(message)
     raise RuntimeError(message)
 
@@ -240,7 +305,7 @@ class Engine:
     threads : int
         Threads, the calling one included.
     mode : {"symmetric", "deterministic"}
-        Interaction mode (``engine-c.md`` "Two interaction modes").
+        Interaction mode (``how-it-works.md`` §8).
     chaos : bool
         Randomised scheduler (random ready-task choice, queues and stealing).
     seed : int
@@ -476,7 +541,7 @@ class Engine:
 
     # -- instrumentation --------------------------------------------------------------
     def stats(self) -> dict[str, Any]:
-        """Return the timings and counters of the last step (or initialise), ``engine-c.md``.
+        """Return the timings and counters of the last step (or initialise), ``how-it-works.md`` §10.
 
         Returns
         -------
@@ -485,7 +550,7 @@ class Engine:
             thread), ``threads``, ``ntasks``, ``ntasks_by_type`` (name → count),
             ``rebuilt``, ``h_iterations``.
         """
-        s = _Stats()
+        s = _Stats()  # made by _lib(), which the engine's creation ran
         self._check(self._lib.refsph_engine_stats(self._handle(), ctypes.byref(s)))
         names = task_type_names()
         return {

@@ -69,7 +69,7 @@ from jaxsph import cases, driver
 from jaxsph.oracle import cells, ghost, integrate
 from jaxsph.oracle.state import ErrorCode, Params, State
 
-#: `cells.allocate` settings for differentiated runs: a wider search radius (the
+#: `capacities.allocate` settings for differentiated runs: a wider search radius (the
 #: h solve rarely needs the in-step rebuild) and more capacity head-room.
 ALLOCATE_DEFAULTS = dict(search_margin=1.3, capacity_factor=1.5)
 #: `cells.CellGrid.row_chunk_pairs` of the grids `plan` returns: in reverse mode each
@@ -163,7 +163,7 @@ def plan(state: State, params: Params, n_steps: int, dt=None, *, safety: float =
     grid : cells.CellGrid, optional
         Starting capacities; measured with `ALLOCATE_DEFAULTS` when omitted.
     **allocate_kwargs
-        Passed to `cells.allocate` (``search_margin``, ``capacity_factor``,
+        Passed to `capacities.allocate` (``search_margin``, ``capacity_factor``,
         ``max_levels``, ...), overriding `ALLOCATE_DEFAULTS`.
 
     Returns

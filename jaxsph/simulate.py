@@ -3,8 +3,8 @@
 The one driver behind ``jaxsph run`` and ``jaxsph validate``: it initialises the
 state, steps it with the oracle (`jaxsph.driver.run`) or the C engine
 (`jaxsph.engine_c`), writes snapshots at evenly spaced times (the first at the
-start, the last at the end, ``interfaces.md``), shows a progress bar, and
-reports the conserved totals' drift (`jaxsph.diagnostics`).
+start, the last at the end, ``docs/conventions.md`` "Interfaces"), shows a progress bar,
+and reports the conserved totals' drift (`jaxsph.diagnostics`).
 """
 
 from __future__ import annotations

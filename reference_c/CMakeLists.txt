@@ -1,4 +1,4 @@
-# refsph: the C11 + pthreads task-based SPH engine (engine-c.md).
+# refsph: the C11 + pthreads task-based SPH engine (docs/how-it-works.md §6).
 #
 #   cmake -S reference_c -B build/c && cmake --build build/c -j2 && ctest --test-dir build/c
 #
@@ -34,6 +34,7 @@ elseif(NOT REFSPH_SANITIZE STREQUAL "")
 endif()
 
 set(REFSPH_SOURCES
+  src/api_tables.c
   src/cell.c
   src/engine.c
   src/engine_fields.c
@@ -54,12 +55,12 @@ set(REFSPH_SOURCES
 
 if(REFSPH_SANITIZE STREQUAL "thread")
   # The O(N^2) reference sums of the tests (naive.c) run in the calling thread on a
-  # private copy of the particles: nothing there for TSan to check, and instrumented
-  # they took most of the TSan suite's time (test_cell: 427 s).
+  # private copy of the particles: nothing there for TSan to check, so they are left
+  # uninstrumented and optimised, to keep the TSan suite's time on the engine.
   set_source_files_properties(src/naive.c PROPERTIES COMPILE_OPTIONS "-fno-sanitize=thread;-O3")
 elseif(REFSPH_SANITIZE STREQUAL "address")
-  # Still instrumented, but optimised: at -O1 the O(N^2) sums were 79 % of the ASan
-  # suite's longest test (test_cell, 100 s; perf: naive_dx not inlined).
+  # Still instrumented, but optimised: the O(N^2) sums are the bulk of the ASan
+  # suite's longest test (test_cell) and need inlining (naive_dx) to be quick.
   set_source_files_properties(src/naive.c PROPERTIES COMPILE_OPTIONS "-O3")
 endif()
 

@@ -13,14 +13,15 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from jaxsph.oracle import cells, force, ghost
+from jaxsph import capacities
+from jaxsph.oracle import force, ghost
 from jaxsph.oracle.density import density_loop
 from jaxsph.oracle.pairs import neighbour_pairs, unpermute
 
 
 def _grid_for(state, params, grid):
     if grid is None:
-        grid = cells.allocate(state.x, state.h, params.box, params.dim, params.kernel)
+        grid = capacities.allocate(state.x, state.h, params.box, params.dim, params.kernel)
     return grid
 
 

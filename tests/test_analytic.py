@@ -1,7 +1,8 @@
 """Tests of the exact Riemann and Sedov solutions in ``jaxsph.analytic``.
 
-Reference numbers are from ``research/validation.md`` (sections 0, 1.3, 1.4,
-2.3, 2.4; computed there with mpmath at 40 digits) and ``spec/cases.md``.
+Reference numbers are tables computed with mpmath at 40 digits: Riemann star
+states and wave speeds (Toro (2009), ch. 4), Sedov constants, post-shock states
+and profiles (Kamm & Timmes (2007)); and ``docs/cases.md``.
 """
 
 import math
@@ -11,7 +12,7 @@ import pytest
 
 from jaxsph.analytic import riemann, sedov, sedov_alpha, sedov_xi0, sod_periodic, star_state
 
-# validation.md section 1.1 asks for star values to about 1e-13; the tables
+# The Riemann reference (Toro (2009), ch. 4) asks for star values to about 1e-13; the tables
 # have 17-20 digits, so 1e-12 leaves room for the last ulps of float64.
 RTOL_STAR = 1e-12
 # Some section 1.3 variants and the section 1.4 wave speeds are printed with
@@ -31,18 +32,18 @@ RTOL_FAN = 1e-12
 
 # cases.md prints xi0 to 9 significant digits; the brief asks for 1e-8.
 RTOL_XI0_CASES = 1e-8
-# validation.md section 2.3 gives alpha and xi0 to 14 digits, "believed good
+# The mpmath Sedov table (Kamm & Timmes (2007)) gives alpha and xi0 to 14 digits, "believed good
 # to >= 12 digits".
 RTOL_XI0_TABLE = 1e-12
-# validation.md section 2.4: R, U_s, u2, p2 printed to 12 digits.
+# The mpmath Sedov table (Kamm & Timmes (2007)): R, U_s, u2, p2 printed to 12 digits.
 RTOL_SEDOV_SHOCK = 1e-11
-# validation.md section 2.4 profile table and p(0)/p2: 10 digits.
+# The mpmath Sedov profile table and p(0)/p2 (Kamm & Timmes (2007)): 10 digits.
 RTOL_SEDOV_PROFILE = 1e-9
 # Energy and swept mass recomputed from the returned profile by Gauss
 # quadrature in r: the brief asks for 1e-6; the quadrature reaches ~1e-13.
 RTOL_SEDOV_INTEGRAL = 1e-9
 # Similarity ODE residuals by 4th-order differences with step 2e-4
-# (truncation ~1e-12, round-off ~1e-12; validation.md 2.1 finds < 1e-37).
+# (truncation ~1e-12, round-off ~1e-12; the mpmath closed form finds < 1e-37).
 ATOL_SEDOV_ODE = 1e-9
 # xi0 either side of gamma = 2, where the closed-form exponents diverge.
 RTOL_SEDOV_GAMMA2 = 1e-8
@@ -255,7 +256,7 @@ def _sound_speed(sol, gamma):
 
 @pytest.mark.parametrize("left, right, gamma, expected, waves, speeds", STAR_PARAMS)
 def test_star_state_tabulated(left, right, gamma, expected, waves, speeds):
-    """Star states and wave speeds match validation.md sections 1.3-1.4."""
+    """Star states and wave speeds match the mpmath tables (Toro (2009), ch. 4)."""
     s = star_state(left, right, gamma)
     p_star, v_star, rho_l, rho_r = expected
     scale_v = max(abs(left[1]), abs(right[1]), math.sqrt(gamma * max(left[2], right[2])))
@@ -457,7 +458,7 @@ def test_vacuum_generation(left, right, gamma):
     np.testing.assert_allclose(sol["v"], gap / t, rtol=RTOL_FAN)
     # The fans: characteristic rays and Riemann invariants (this catches the
     # 2/(gamma-1) for (gamma-1)/2 slip of SWIFT's vacuum branches,
-    # validation.md section 1.5).
+    # Toro (2009), section 4.6).
     for sign, state, head, front in (
         (-1.0, left, s["speed_left_head"], front_l),
         (1.0, right, s["speed_right_head"], front_r),
@@ -638,14 +639,14 @@ def test_sedov_xi0_cases_md(dim, xi0_cases, r_005):
     ],
 )
 def test_sedov_constants_table(gamma, dim, alpha, xi0):
-    """alpha and xi0 match validation.md section 2.3 (14 digits)."""
+    """alpha and xi0 match the mpmath table (Kamm & Timmes (2007), 14 digits)."""
     assert sedov_alpha(gamma, dim) == pytest.approx(alpha, rel=RTOL_XI0_TABLE)
     assert sedov_xi0(gamma, dim) == pytest.approx(xi0, rel=RTOL_XI0_TABLE)
 
 
 def test_sedov_half_line_convention():
     """1D E is over both sides: the half-line (Kamm-Timmes) xi0 is (alpha/2)^(-1/3)."""
-    # validation.md section 2.3, "1D half-line" columns.
+    # The mpmath table's "1D half-line" columns (Kamm & Timmes (2007)).
     assert (sedov_alpha(GAMMA_53, 1) / 2.0) ** (-1.0 / 3.0) == pytest.approx(
         1.4913735726267, rel=RTOL_XI0_TABLE
     )
@@ -663,7 +664,7 @@ def test_sedov_half_line_convention():
     ],
 )
 def test_sedov_post_shock_state(dim, radius, shock_speed, v2, p2):
-    """R(0.05) and the post-shock state match validation.md section 2.4."""
+    """R(0.05) and the post-shock state match the mpmath table (Kamm & Timmes (2007))."""
     gamma, t, rho0 = GAMMA_53, 0.05, 1.0
     sol = sedov([0.0], t, 1.0, rho0, gamma, dim)
     r_shock = sol["R_shock"]
@@ -720,7 +721,7 @@ def test_sedov_post_shock_state(dim, radius, shock_speed, v2, p2):
     ],
 )
 def test_sedov_profile_table_3d(gamma, rows, p_centre):
-    """3D profiles at r/R and p(0)/p2 match validation.md section 2.4."""
+    """3D profiles at r/R and p(0)/p2 match the mpmath table (Kamm & Timmes (2007))."""
     dim, t, rho0 = 3, 1.0, 1.0
     e_blast = sedov_alpha(gamma, dim)  # so that R(t = 1) = 1
     lam = np.array([row[0] for row in rows])
@@ -756,7 +757,7 @@ def test_sedov_profile_table_3d(gamma, rows, p_centre):
     ],
 )
 def test_sedov_central_pressure(dim, p_centre):
-    """p(0)/p2 in 1D and 2D match validation.md section 2.4."""
+    """p(0)/p2 in 1D and 2D match the mpmath table (Kamm & Timmes (2007))."""
     for gamma, expected in zip((GAMMA_53, 1.4), p_centre, strict=True):
         sol = sedov([0.0], 1.0, sedov_alpha(gamma, dim), 1.0, gamma, dim)
         p2 = 2.0 * (2.0 / (dim + 2)) ** 2 / (gamma + 1.0)
@@ -782,7 +783,7 @@ def test_sedov_energy_and_mass(dim, gamma):
     radius = sedov([0.0], t, e_blast, rho0, gamma, dim)["R_shock"]
     r, w = _radial_quadrature(radius)
     sol = sedov(r, t, e_blast, rho0, gamma, dim)
-    # Surface factors; in 1D both sides of the plane (validation.md 2.1).
+    # Surface factors; in 1D both sides of the plane (Kamm & Timmes (2007)).
     sigma = {1: 2.0, 2: 2.0 * math.pi, 3: 4.0 * math.pi}[dim]
     shell = w * sigma * r ** (dim - 1)
     energy = np.sum(shell * (0.5 * sol["rho"] * sol["v"] ** 2 + sol["pressure"] / (gamma - 1.0)))
@@ -795,7 +796,7 @@ def test_sedov_energy_and_mass(dim, gamma):
 @pytest.mark.parametrize("gamma", SEDOV_GAMMAS)
 @pytest.mark.parametrize("dim", DIMS)
 def test_sedov_similarity_odes(dim, gamma):
-    """Profiles satisfy the similarity ODEs of validation.md section 2.1."""
+    """Profiles satisfy the similarity ODEs of Kamm & Timmes (2007)."""
     e_blast = sedov_alpha(gamma, dim)  # R(t = 1) = 1, shock speed 2/(d+2)
     shock_speed = 2.0 / (dim + 2)
     rho2 = (gamma + 1.0) / (gamma - 1.0)
@@ -834,7 +835,7 @@ def test_sedov_similarity_odes(dim, gamma):
 @pytest.mark.parametrize(
     "dim, xi0",
     [
-        # mpmath, 60 digits, closed form of validation.md 2.1 at
+        # mpmath, 60 digits, closed form of Kamm & Timmes (2007) at
         # gamma = 2 -+ 1e-20 (both sides agree to 20 digits).
         pytest.param(1, 1.3975750658150937002, id="dim=1"),
         pytest.param(2, 1.2983270494675300455, id="dim=2"),

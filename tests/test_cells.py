@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from conftest import DIM, ETA, lattice
 
-from jaxsph import driver
-from jaxsph.oracle import cells
+from jaxsph import capacities, driver
+from jaxsph.oracle import brute, cells
 from jaxsph.oracle.state import ErrorCode, Params, State
 
 KERNEL = "cubic_spline"
@@ -40,16 +40,16 @@ def _check_against_brute(x, h, box, dim, grid=None, margin=cells.SEARCH_MARGIN,
                          level_pairs=None):
     n = x.shape[0]
     if grid is None:
-        grid = cells.allocate(x, h, box, dim, KERNEL, search_margin=margin,
+        grid = capacities.allocate(x, h, box, dim, KERNEL, search_margin=margin,
                               level_pairs=level_pairs)
     s = cells.search_radius(jnp.asarray(h), dim, KERNEL, grid.search_margin)
-    nb = cells._build_jit(jnp.asarray(x), s, jnp.asarray(box), grid, dim)
+    nb = capacities._build_jit(jnp.asarray(x), s, jnp.asarray(box), grid, dim)
     assert int(nb.error) == 0
-    adj = np.asarray(cells.brute_neighbours(jnp.asarray(x), s, jnp.asarray(box), dim))
+    adj = np.asarray(brute.brute_neighbours(jnp.asarray(x), s, jnp.asarray(box), dim))
     order = np.asarray(nb.order)
     assert sorted(order.tolist()) == list(range(n))
     got = np.zeros((n, n), bool)
-    for i, row in enumerate(cells.table_rows(nb, n)):
+    for i, row in enumerate(brute.table_rows(nb, n)):
         assert row is not None, f"particle {i} has no row"
         assert len(set(row.tolist())) == row.size, "duplicate neighbour"
         got[i, row] = True
@@ -87,23 +87,24 @@ def test_level_count_follows_the_build_cost(dim, rng):
     x = _positions("clustered", dim, n, rng)
     h = _smoothing(x, dim, rng, 10.0) * 0.5
     s = cells.search_radius(h, dim, KERNEL, cells.SEARCH_MARGIN)
-    every = cells.allocate(x, h, BOX, dim, KERNEL, level_pairs=0)
+    every = capacities.allocate(x, h, BOX, dim, KERNEL, level_pairs=0)
     assert every.n_levels >= 3 and every.level_pairs == 0
     shapes = [lv.ncell for lv in every.levels]
-    cost = {k: cells.build_pairs(x, s, BOX, dim, shapes[-k:]) for k in range(1, len(shapes) + 1)}
+    cost = {k: capacities.build_pairs(x, s, BOX, dim, shapes[-k:])
+            for k in range(1, len(shapes) + 1)}
     # each budget at and just below each cost: the fewest levels within it (the top
     # cells kept, the finest levels dropped), else all of them
     for budget in sorted({c + d for c in cost.values() for d in (0, -1)}):
         want = min([k for k, c in cost.items() if c <= budget], default=len(shapes))
-        got = cells._level_shapes(x, s, BOX, dim, cells.GRID_MARGIN, float(s.max()),
+        got = capacities._level_shapes(x, s, BOX, dim, cells.GRID_MARGIN, float(s.max()),
                                   cells.MAX_LEVELS, budget)     # allocate's shapes
         assert got == shapes[-want:], (budget, cost)
     # allocate: a budget the single level fits in gives a plain cell list
-    one = cells.allocate(x, h, BOX, dim, KERNEL, level_pairs=cost[1])
+    one = capacities.allocate(x, h, BOX, dim, KERNEL, level_pairs=cost[1])
     assert [lv.ncell for lv in one.levels] == shapes[-1:]
     # no level count within budget: all of them; a reallocation keeps the budget
-    assert cells.allocate(x, h, BOX, dim, KERNEL, level_pairs=1).levels == every.levels
-    again = cells.allocate(x, h * 1.5, BOX, dim, KERNEL, previous=one)
+    assert capacities.allocate(x, h, BOX, dim, KERNEL, level_pairs=1).levels == every.levels
+    again = capacities.allocate(x, h * 1.5, BOX, dim, KERNEL, previous=one)
     assert again.level_pairs == cost[1]
 
 
@@ -119,8 +120,8 @@ def test_few_cells_per_axis(dim, ncell, rng):
     shape = [ncell, 1, 1]
     for k in range(1, dim):
         shape[k] = 3 if k == 1 else 2
-    grid = cells.CellGrid.single(shape, n, cell_capacity=cells.bucket(n),
-                                 max_neighbours=cells.bucket(n))
+    grid = cells.CellGrid.single(shape, n, cell_capacity=capacities.bucket(n),
+                                 max_neighbours=capacities.bucket(n))
     _check_against_brute(x, h, box, dim, grid)
 
 
@@ -136,29 +137,29 @@ def test_overflow_flags(dim, rng):
     n = {1: 200, 2: 600, 3: 1000}[dim]
     x = _positions("random", dim, n, rng)
     h = _smoothing(x, dim, rng, 1.0)
-    grid = cells.allocate(x, h, BOX, dim, KERNEL)
+    grid = capacities.allocate(x, h, BOX, dim, KERNEL)
     s = cells.search_radius(jnp.asarray(h), dim, KERNEL, grid.search_margin)
     args = (jnp.asarray(x), s, jnp.asarray(BOX))
-    nb = cells._build_jit(*args, grid.with_capacities(max_neighbours=4), dim)
+    nb = capacities._build_jit(*args, grid.with_capacities(max_neighbours=4), dim)
     assert int(nb.error) & ErrorCode.NEIGHBOUR_OVERFLOW
     assert int(np.max(nb.max_count)) > 4
-    nb = cells._build_jit(*args, grid.with_capacities(cell_capacity=1), dim)
+    nb = capacities._build_jit(*args, grid.with_capacities(cell_capacity=1), dim)
     assert int(nb.error) & ErrorCode.CELL_OVERFLOW
     s_max = float(jnp.max(s))
     finer = tuple(int(np.ceil(BOX[k] / (0.5 * s_max))) if k < dim else 1 for k in range(3))
     occ = np.bincount(np.asarray(cells._cell_coords(jnp.asarray(x), jnp.asarray(BOX), finer,
                                                     dim)) @ np.array([finer[1] * finer[2],
                                                                       finer[2], 1])).max()
-    fine = cells.CellGrid.single(finer, n, cells.bucket(occ), grid.levels[0].max_neighbours)
-    nb = cells._build_jit(*args, fine, dim)
+    fine = cells.CellGrid.single(finer, n, capacities.bucket(occ), grid.levels[0].max_neighbours)
+    nb = capacities._build_jit(*args, fine, dim)
     assert int(nb.error) & ErrorCode.H_EXCEEDS_SEARCH_RADIUS
 
 
 def test_bucket():
-    assert [cells.bucket(i) for i in (0, 4, 5, 8, 9, 11, 17, 33, 100, 129)] == \
+    assert [capacities.bucket(i) for i in (0, 4, 5, 8, 9, 11, 17, 33, 100, 129)] == \
         [4, 4, 5, 8, 10, 12, 20, 40, 112, 160]
     for n in range(1, 3000):
-        b = cells.bucket(n)
+        b = capacities.bucket(n)
         assert n <= b <= max(4, 1.25 * n + 1)
 
 
@@ -192,7 +193,7 @@ def test_driver_redoes_after_overflow(rng):
 def test_build_under_jit_and_grad_is_inert(rng):
     x = _positions("random", 3, 300, rng)
     h = _smoothing(x, 3, rng, 1.0)
-    grid = cells.allocate(x, h, BOX, 3, KERNEL)
+    grid = capacities.allocate(x, h, BOX, 3, KERNEL)
 
     def f(xx):
         nb = cells.build(xx, jnp.asarray(h), jnp.asarray(BOX), grid, 3)

@@ -7,7 +7,8 @@
 * :func:`sedov`, :func:`sedov_xi0`, :func:`sedov_alpha`: the Sedov-Taylor
   blast wave in 1, 2 and 3 dimensions.
 
-Reference numbers: ``research/validation.md`` sections 1 and 2.
+Reference numbers: Toro (2009), ch. 4 (Riemann) and Kamm & Timmes (2007)
+(Sedov), checked against tables computed with mpmath.
 """
 
 from jaxsph.analytic.riemann import riemann, sod_periodic

@@ -1,8 +1,7 @@
 """Exact solution of the ideal-gas Riemann problem (Toro 2009, ch. 4), sampled in x.
 
 The solver follows E. F. Toro, *Riemann Solvers and Numerical Methods for
-Fluid Dynamics*, 3rd ed., Springer 2009, chapter 4 (sections 4.2-4.6), as
-summarised in ``research/validation.md`` section 1.1: the star region comes
+Fluid Dynamics*, 3rd ed., Springer 2009, chapter 4 (sections 4.2-4.6): the star region comes
 from `jaxsph.analytic.star.star_state`; here the solution is sampled on rays
 ``S = (x - x0) / t`` for every wave pattern (shock or rarefaction on either
 side, Toro section 4.5, and vacuum, section 4.6.3).

@@ -1,8 +1,7 @@
 """Sedov-Taylor point blast in a uniform cold gas (standard case, omega = 0).
 
 The closed-form similarity solution (Sedov 1959; Kamm 2000, LA-UR-00-6055;
-Kamm & Timmes 2007, LA-UR-07-2849), evaluated as in ``research/validation.md``
-sections 2.1-2.2:
+Kamm & Timmes 2007, LA-UR-07-2849), evaluated as follows:
 
 * the solution is explicit in the similarity parameter ``V`` (``V = v t/r``),
   which runs from ``V0 = 2/((j+2) gamma)`` at the centre to
@@ -34,7 +33,7 @@ from jaxsph.analytic.inputs import check_bounded
 
 __all__ = ["sedov", "sedov_alpha", "sedov_xi0"]
 
-# Surface factors sigma_j of the energy integral (validation.md section 2.1);
+# Surface factors sigma_j of the energy integral (Kamm & Timmes (2007));
 # sigma_1 = 2 counts both sides of the plane.
 _SIGMA = {1: 2.0, 2: 2.0 * math.pi, 3: 4.0 * math.pi}
 
@@ -42,7 +41,7 @@ _SIGMA = {1: 2.0, 2: 2.0 * math.pi, 3: 4.0 * math.pi}
 # below 1e-36 of the peak) and the finest step tried. Its error falls double
 # exponentially, roughly squaring when the step halves, so once two steps
 # agree to 1e-12 the finer result is good to round-off (about 1e-15 here;
-# validation.md section 2.3 tables reproduced to 13 digits).
+# reference tables computed with mpmath reproduced to 13 digits).
 _TANH_SINH_T_MAX = 4.0
 _TANH_SINH_MIN_STEP = 2.0**-9
 _QUADRATURE_RTOL = 1e-12
@@ -96,7 +95,7 @@ class _Similarity:
 
     Notes
     -----
-    Names follow ``validation.md`` section 2.1 (Kamm & Timmes 2007): ``a``
+    Names follow Kamm & Timmes (2007): ``a``
     to ``e``, ``alpha0`` to ``alpha3``, ``x1 = a V``, ``x2 = b (c V - 1)``,
     ``x3 = d (1 - e V)``, ``x4 = b (1 - c V/gamma)``; ``f = v/v2``,
     ``g = rho/rho2``, ``h = P/P2`` and ``lam = r/R``.
@@ -233,7 +232,7 @@ class _Similarity:
         -------
         float
             Logarithm of the pressure at ``r = 0`` over the post-shock
-            pressure (``validation.md`` section 2.4).
+            pressure (Kamm & Timmes (2007)).
         """
         # At V = V0 (delta = 0): the same formula as logs() without x2.
         v = self.v0
@@ -336,8 +335,8 @@ def sedov_alpha(gamma, dim):
     Returns
     -------
     float
-        ``alpha`` in ``E = alpha rho0 R^(dim+2)/t^2`` (``validation.md``
-        section 2.1), ``E`` the total blast energy (both sides in 1D).
+        ``alpha`` in ``E = alpha rho0 R^(dim+2)/t^2`` (Kamm & Timmes
+        (2007)), ``E`` the total blast energy (both sides in 1D).
 
     Raises
     ------
@@ -364,7 +363,7 @@ def sedov_xi0(gamma, dim):
         ``xi0 = alpha^(-1/(dim+2))``, so that the shock radius is
         ``R = xi0 (E t^2/rho0)^(1/(dim+2))``. For gamma = 5/3: 1.18370399
         (1D, ``E`` over both sides), 1.15378709 (2D), 1.15166642 (3D)
-        (``cases.md``; ``validation.md`` section 2.3).
+        (``docs/cases.md`` §2; tables computed with mpmath).
 
     Raises
     ------

@@ -104,8 +104,8 @@ def _initial_guess(left, right, a_l, a_r, gamma):
     Returns
     -------
     float
-        Starting pressure, ``> 0`` (Toro section 9.5.1 via
-        ``validation.md`` section 1.1: PVRS, two-rarefaction or two-shock).
+        Starting pressure, ``> 0`` (Toro (2009), section 9.5.1:
+        PVRS, two-rarefaction or two-shock).
     """
     rho_l, v_l, p_l = left
     rho_r, v_r, p_r = right

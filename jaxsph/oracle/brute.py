@@ -1,16 +1,20 @@
-"""O(N²) twins of the density and force loops, on a State in its own order (tests).
+"""O(N²) twins of the neighbour search and the loops, for the tests.
 
 `density_loop_brute` writes the density sums straight from ``equations.md`` §2
 over every pair; `force_loop_brute` runs the force loop's pair term over every
 pair (`pairs.brute_pairs`), so it checks the neighbour tables, not the term.
+`brute_neighbours` is the adjacency `cells.build` must reproduce, `table_rows`
+reads a built table back per particle.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxsph.oracle import cells, iact, kernels
+from jaxsph.oracle.cells import SEARCH_SLACK, Neighbours, minimum_image
 from jaxsph.oracle.force import FORCE_FIELDS, force_loop
 from jaxsph.oracle.pairs import brute_pairs
 from jaxsph.oracle.state import Params, State
@@ -70,3 +74,55 @@ def force_loop_brute(state: State, params: Params) -> dict:
     pairs = brute_pairs(state.x, params.box, params.dim)
     parts = {k: getattr(state, k) for k in FORCE_FIELDS}
     return force_loop(pairs, state.v, parts, params.dim, params.kernel)
+
+
+def brute_neighbours(x, s, box, dim: int):
+    """O(N²) twin of `build`: the adjacency the tables must reproduce (tests).
+
+    Parameters
+    ----------
+    x : array, shape (N, 3)
+        Positions.
+    s : array, shape (N,)
+        Search radii.
+    box : array, shape (3,)
+        Box sides.
+    dim : int
+        Number of active axes.
+
+    Returns
+    -------
+    array of bool, shape (N, N)
+        ``[i, j]`` is true when ``r_ij^2 < max(S_i, S_j)^2 (1 + SEARCH_SLACK)``
+        (minimum image), ``i == j`` included.
+    """
+    dx = minimum_image(x[:, None, :] - x[None, :, :], box, dim)
+    d2 = jnp.sum(dx * dx, axis=-1)
+    reach = jnp.maximum(s[:, None], s[None, :])
+    return d2 < reach * reach * (1.0 + SEARCH_SLACK)
+
+
+def table_rows(nb: Neighbours, n: int):
+    """Host helper (tests): the neighbour set of every particle, original order.
+
+    Parameters
+    ----------
+    nb : Neighbours
+        Built tables.
+    n : int
+        Number of particles.
+
+    Returns
+    -------
+    list of numpy arrays
+        ``out[i]`` holds the original indices of i's neighbours, in table order.
+    """
+    order = np.asarray(nb.order)
+    out = [None] * n
+    for g in nb.groups:
+        rows, nbr = np.asarray(g.rows), np.asarray(g.nbr)
+        for r, p in enumerate(rows):
+            if p < n:
+                row = nbr[r]
+                out[order[p]] = order[row[row < n]]
+    return out

@@ -70,7 +70,7 @@ def safe_norm(dx):
 
 
 def cross(a, b):
-    """Return ``a × b`` along the last axis, component order of ``swift-physics.md`` §2.2.
+    """Return ``a × b`` along the last axis, component order x, y, z, as SWIFT's.
 
     With c = 3 components the full product. With the active components of a 2D
     (c = 2) or 1D (c = 1) run, whose other components are 0, only the ones that

@@ -4,7 +4,7 @@
 # target `refsph_lib` is defined. Needs the HDF5 C library; without it this file
 # prints a message and builds nothing, so that the Python package still builds.
 #
-# Targets: refsph_io (object library: src/io.c), refsph_cli (the program, output
+# Targets: refsph_io (object library: src/io_*.c), refsph_cli (the program, output
 # name `refsph`), and the CTest programs test_io and fuzz_io
 # (when REFSPH_BUILD_TESTS is ON or undefined).
 
@@ -46,7 +46,8 @@ function(_refsph_io_flags target)
   endif()
 endfunction()
 
-add_library(refsph_io OBJECT "${_refsph_dir}/src/io.c")
+add_library(refsph_io OBJECT "${_refsph_dir}/src/io_fields.c" "${_refsph_dir}/src/io_common.c"
+            "${_refsph_dir}/src/io_read.c" "${_refsph_dir}/src/io_write.c")
 _refsph_io_flags(refsph_io)
 target_include_directories(refsph_io PUBLIC "${_refsph_dir}/include" "${_refsph_dir}/src")
 # SYSTEM: warnings inside HDF5's headers are not ours to fix under -Werror.

@@ -3,7 +3,7 @@
  * @brief Public C API of the refsph task-based SPH engine (the only public header).
  *
  * The engine implements SWIFT's Minimal SPH (equations.md) on a cell grid with
- * tasks, dependencies and conflicts (engine-c.md). All functions that can fail
+ * tasks, dependencies and conflicts (docs/how-it-works.md §6). All functions that can fail
  * return an int status (REFSPH_OK = 0 on success) and keep a message that
  * refsph_errmsg() returns; none calls exit(), abort() or prints.
  *
@@ -21,7 +21,7 @@
 extern "C" {
 #endif
 
-/** Status codes. */
+/** Status codes (names: refsph_status_name(), count: refsph_status_count()). */
 enum refsph_status {
   REFSPH_OK = 0,      /*!< success */
   REFSPH_EINVAL = 1,  /*!< invalid argument or input data */
@@ -31,7 +31,7 @@ enum refsph_status {
   REFSPH_ENOCONV = 5, /*!< the smoothing-length solve did not converge */
 };
 
-/** Interaction modes (engine-c.md "Two interaction modes"). */
+/** Interaction modes (how-it-works.md §8). */
 enum refsph_mode {
   REFSPH_MODE_SYMMETRIC = 0,     /*!< pair tasks update both cells (Newton's 3rd law) */
   REFSPH_MODE_DETERMINISTIC = 1, /*!< each cell writes only its own particles; bitwise reproducible */
@@ -43,26 +43,35 @@ enum refsph_kernel {
   REFSPH_KERNEL_WENDLAND_C2 = 1,
 };
 
-/** Run parameters; fill with refsph_params_default() then override. */
+/** Most threads an engine runs: the length of refsph_step_stats.busy. */
+#define REFSPH_MAX_THREADS 64
+/** Length of refsph_step_stats.ntasks_by_type: room for every task type. */
+#define REFSPH_MAX_TASK_TYPES 16
+
+/**
+ * Run parameters; fill with refsph_params_default() then override. The defaults are
+ * held in one place, the table behind refsph_params_default() (engine_fields.c), and
+ * equal jaxsph.oracle.state.Params' (tests/test_defaults.py).
+ */
 struct refsph_params {
   int dim;                  /*!< 1, 2 or 3 */
   double box[3];            /*!< periodic box sides; unused axes still > 0 */
   int kernel;               /*!< enum refsph_kernel */
-  double eta;               /*!< resolution eta (default 1.2348) */
-  double h_tolerance;       /*!< relative Newton stop (default 1e-12) */
-  int max_h_iterations;     /*!< default 50 */
-  double h_min;             /*!< default 0 */
-  double h_max;             /*!< default +inf */
-  double gamma;             /*!< adiabatic index (default 5/3) */
-  double alpha;             /*!< viscosity alpha (default 0.8) */
-  double cfl;               /*!< default 0.1 */
-  double max_volume_change; /*!< default 1.4 */
-  double dt_max;            /*!< default +inf */
-  int threads;              /*!< worker threads incl. the caller, >= 1 */
+  double eta;               /*!< resolution eta */
+  double h_tolerance;       /*!< relative Newton stop of the h solve */
+  int max_h_iterations;     /*!< most density re-summations of the h solve */
+  double h_min;             /*!< smallest smoothing length */
+  double h_max;             /*!< largest smoothing length (may be +inf) */
+  double gamma;             /*!< adiabatic index */
+  double alpha;             /*!< viscosity alpha */
+  double cfl;               /*!< CFL number of the time step */
+  double max_volume_change; /*!< largest volume ratio over one step */
+  double dt_max;            /*!< largest time step (may be +inf) */
+  int threads;              /*!< worker threads incl. the caller, 1 .. REFSPH_MAX_THREADS */
   int mode;                 /*!< enum refsph_mode */
   int chaos;                /*!< nonzero: random ready-task choice and stealing (testing) */
   uint64_t chaos_seed;      /*!< seed of the chaos random streams */
-  int max_parts_per_cell;   /*!< leaf size (default 400) */
+  int max_parts_per_cell;   /*!< leaf size of the cell trees */
   int task_dump;            /*!< nonzero: record every task's start/end/thread */
 };
 
@@ -79,21 +88,21 @@ struct refsph_task_record {
   double tic, toc; /*!< start and end, seconds since the step began */
 };
 
-/** Per-step timings and counters (engine-c.md "Instrumentation"). */
+/** Per-step timings and counters (how-it-works.md §10). */
 struct refsph_step_stats {
   double wall;           /*!< whole step, s */
   double tasked;         /*!< wall time inside the task phases, s */
   double untasked;       /*!< wall time in threadpool/serial phases, s */
   double sched_overhead; /*!< summed time threads spent obtaining tasks, s */
-  double busy[64];       /*!< per-thread time spent running tasks, s (first `threads`) */
+  double busy[REFSPH_MAX_THREADS]; /*!< per-thread time running tasks, s (first `threads`) */
   int threads;           /*!< number of threads */
   int ntasks;            /*!< tasks run in the step */
-  int ntasks_by_type[16];/*!< tasks run, per type */
+  int ntasks_by_type[REFSPH_MAX_TASK_TYPES]; /*!< tasks run, per type */
   int rebuilt;           /*!< nonzero if the cells and graph were rebuilt */
   int h_iterations;      /*!< density re-summations of the h solve (max over cells) */
 };
 
-/** @brief Fill @p p with the spec's defaults (3D unit box, 1 thread, symmetric). */
+/** @brief Fill @p p with the spec's defaults (3D unit box, 1 thread, symmetric; equations.md §0). */
 void refsph_params_default(struct refsph_params *p);
 
 /**
@@ -166,8 +175,43 @@ int refsph_engine_task_dump(const struct refsph_engine *e, struct refsph_task_re
                             size_t count);
 /** @brief Printable name of task type @p type (NULL if out of range). */
 const char *refsph_task_type_name(int type);
-/** @brief Number of task types. */
+/** @brief Number of task types (at most REFSPH_MAX_TASK_TYPES). */
 int refsph_task_type_count(void);
+/** @brief Printable name of task subtype @p subtype ("none", "density", "force"; NULL if out of range). */
+const char *refsph_task_subtype_name(int subtype);
+/** @brief Number of task subtypes. */
+int refsph_task_subtype_count(void);
+
+/*
+ * Tables for bindings that mirror this header (jaxsph/engine_c.py): what the library
+ * was compiled with, so that a binding reads it instead of copying it.
+ */
+
+/** @brief Name of status code @p code without the prefix ("OK", "EINVAL", ...; NULL if unknown). */
+const char *refsph_status_name(int code);
+/** @brief Number of status codes (they are 0 .. count - 1). */
+int refsph_status_count(void);
+/** @brief REFSPH_MAX_THREADS, the length of refsph_step_stats.busy. */
+int refsph_max_threads(void);
+/** @brief REFSPH_MAX_TASK_TYPES, the length of refsph_step_stats.ntasks_by_type. */
+int refsph_max_task_types(void);
+/** @brief Support ratio gamma_K = H/h of @p kernel in @p dim dimensions (0 if unknown). */
+double refsph_kernel_gamma(int kernel, int dim);
+
+/**
+ * @brief sizeof a public struct: "refsph_params", "refsph_step_stats" or
+ * "refsph_task_record" (0 for another name).
+ */
+size_t refsph_struct_size(const char *struct_name);
+
+/**
+ * @brief Field @p index of public struct @p struct_name, in declaration order.
+ * @param field receives the field name
+ * @param offset,size receive offsetof and sizeof of the field (a whole array for arrays)
+ * @return REFSPH_OK, or REFSPH_EINVAL for an unknown struct or an index past the last field
+ */
+int refsph_struct_field(const char *struct_name, size_t index, const char **field,
+                        size_t *offset, size_t *size);
 
 /**
  * @brief Dependency and conflict lists of the current task graph (for tests).

@@ -205,6 +205,8 @@ void refsph_engine_destroy(struct refsph_engine *e) {
   free(e);
 }
 
+/* Long (about 105 lines) on purpose: validation, then each allocation of the engine
+ * in order, all unwound by one path (fail:) into the caller's message buffer. */
 int refsph_engine_create(const struct refsph_params *p, size_t n, const int64_t *id,
                          const double *x, const double *v, const double *m,
                          const double *h, const double *u, struct refsph_engine **out,

@@ -54,27 +54,35 @@ static const struct engine_field *engine_find_field(const char *name) {
   return NULL;
 }
 
+/**
+ * The run-parameter defaults (equations.md §0), the engine's one table of them:
+ * refsph_params_default() copies it, bindings read it through that function.
+ */
+static const struct refsph_params engine_param_defaults = {
+    .dim = 3,
+    .box = {1.0, 1.0, 1.0},
+    .kernel = REFSPH_KERNEL_CUBIC_SPLINE,
+    .eta = 1.2348,
+    .h_tolerance = 1e-12,
+    .max_h_iterations = 50,
+    .h_min = 0.0,
+    .h_max = INFINITY,
+    .gamma = 5.0 / 3.0,
+    .alpha = 0.8,
+    .cfl = 0.1,
+    .max_volume_change = 1.4,
+    .dt_max = INFINITY,
+    .threads = 1,
+    .mode = REFSPH_MODE_SYMMETRIC,
+    .chaos = 0,
+    .chaos_seed = 0,
+    .max_parts_per_cell = 400,
+    .task_dump = 0,
+};
+
 void refsph_params_default(struct refsph_params *p) {
   memset(p, 0, sizeof *p);
-  p->dim = 3;
-  p->box[0] = p->box[1] = p->box[2] = 1.0;
-  p->kernel = REFSPH_KERNEL_CUBIC_SPLINE;
-  p->eta = 1.2348;
-  p->h_tolerance = 1e-12;
-  p->max_h_iterations = 50;
-  p->h_min = 0.0;
-  p->h_max = INFINITY;
-  p->gamma = 5.0 / 3.0;
-  p->alpha = 0.8;
-  p->cfl = 0.1;
-  p->max_volume_change = 1.4;
-  p->dt_max = INFINITY;
-  p->threads = 1;
-  p->mode = REFSPH_MODE_SYMMETRIC;
-  p->chaos = 0;
-  p->chaos_seed = 0;
-  p->max_parts_per_cell = 400;
-  p->task_dump = 0;
+  *p = engine_param_defaults;
 }
 
 int refsph_field_components(const char *name) {
@@ -118,8 +126,9 @@ int engine_check_params(const struct refsph_params *p, struct error *err) {
                      p->max_h_iterations);
   if (p->threads < 1)
     return error_set(err, REFSPH_EINVAL, "threads is %d, must be >= 1", p->threads);
-  if (p->threads > 64)
-    return error_set(err, REFSPH_EINVAL, "threads is %d, must be <= 64", p->threads);
+  if (p->threads > REFSPH_MAX_THREADS)
+    return error_set(err, REFSPH_EINVAL, "threads is %d, must be <= %d", p->threads,
+                     REFSPH_MAX_THREADS);
   if (p->mode != REFSPH_MODE_SYMMETRIC && p->mode != REFSPH_MODE_DETERMINISTIC)
     return error_set(err, REFSPH_EINVAL,
                      "mode is %d, must be one of symmetric (0), deterministic (1)", p->mode);

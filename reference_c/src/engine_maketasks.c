@@ -1,7 +1,7 @@
 /**
  * @file engine_maketasks.c
- * @brief Building the task graph once per rebuild (engine-c.md "Tasks", "Two
- * interaction modes").
+ * @brief Building the task graph once per rebuild (how-it-works.md §6,
+ * §8).
  *
  * Tasks act on task cells (space.h). Two task cells get pair tasks if their boxes
  * are closer than the larger of their reaches (then, until space_update asks for a
@@ -139,6 +139,9 @@ static int engine_make_ngb(struct refsph_engine *e, const struct engine_pairs *p
   return REFSPH_OK;
 }
 
+/* Long (about 110 lines) on purpose: the graph of each mode (loop 1, ghost, loop 2;
+ * or gather density, ghost, gather force) is written out in order, next to the
+ * other mode's, with one unwinding path (fail:). */
 int engine_maketasks(struct refsph_engine *e) {
   struct space *s = &e->s;
   struct scheduler *sc = &e->sched;

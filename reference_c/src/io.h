@@ -2,7 +2,7 @@
  * @file io.h
  * @brief SWIFT-compatible HDF5 initial conditions (read) and snapshots (write).
  *
- * The layout is the one of ../shared/spec/formats.md: initial conditions as SWIFT
+ * The layout is the one of docs/formats.md: initial conditions as SWIFT
  * reads them (`/Header`, `/Units`, `/PartType0` with singular or plural names) and
  * snapshots as swiftsimio loads them (every numeric attribute a 1-, 3- or 7-element
  * array, five unit exponents on each dataset). The module works on plain arrays, so
@@ -17,6 +17,10 @@
  * off; HDF5's own description of a failure is folded into the message.
  *
  * Not thread-safe (the serial HDF5 library is not): call from one thread.
+ *
+ * Implemented by direction: io_read.c (initial conditions), io_write.c (snapshots),
+ * with the names tables in io_fields.c and the shared helpers in io_common.c
+ * (io_internal.h).
  */
 #ifndef REFSPH_IO_H
 #define REFSPH_IO_H

@@ -27,6 +27,22 @@ struct kernel {
 };
 
 /**
+ * @brief The support ratio γ_K = H/h of kernel @p type in @p dim dimensions
+ * (equations.md §1): the engine's one table of γ_K, used by kernel_init, the
+ * snapshot writer (`Kernel gamma`) and refsph_kernel_gamma().
+ * @return γ_K, or 0 for an unknown kernel or dimension
+ */
+static inline double kernel_support(int type, int dim) {
+  /* γ_K², by enum refsph_kernel and dimension - 1. */
+  static const double gamma2[2][3] = {
+      [REFSPH_KERNEL_CUBIC_SPLINE] = {3.0, 98.0 / 31.0, 10.0 / 3.0},
+      [REFSPH_KERNEL_WENDLAND_C2] = {21.0 / 8.0, 18.0 / 5.0, 15.0 / 4.0},
+  };
+  if (type < 0 || type > 1 || dim < 1 || dim > 3) return 0.0;
+  return sqrt(gamma2[type][dim - 1]);
+}
+
+/**
  * @brief Fill @p k for kernel @p type in @p dim dimensions.
  * @return 0 on success, -1 for an unknown kernel or dimension
  */
@@ -37,18 +53,15 @@ static inline int kernel_init(struct kernel *k, int type, int dim) {
   k->type = type;
   k->dim = dim;
   if (type == REFSPH_KERNEL_CUBIC_SPLINE) {
-    const double g2[3] = {3.0, 98.0 / 31.0, 10.0 / 3.0};
-    k->gamma = sqrt(g2[dim - 1]);
     k->norm = norm_cubic[dim - 1];
     k->w0 = 0.5;
   } else if (type == REFSPH_KERNEL_WENDLAND_C2) {
-    const double g2[3] = {21.0 / 8.0, 18.0 / 5.0, 15.0 / 4.0};
-    k->gamma = sqrt(g2[dim - 1]);
     k->norm = norm_wendland[dim - 1];
     k->w0 = 1.0;
   } else {
     return -1;
   }
+  k->gamma = kernel_support(type, dim);
   return 0;
 }
 

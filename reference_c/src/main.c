@@ -1,7 +1,7 @@
 /**
  * @file main.c
  * @brief The `refsph` program: read SWIFT initial conditions, run the C engine to
- * a final time, write SWIFT-compatible snapshots (interfaces.md "C").
+ * a final time, write SWIFT-compatible snapshots (conventions.md "Interfaces").
  *
  *     refsph --ics FILE (--t-end T | --steps K) [--threads T] [--mode M] [--out DIR]
  *            [--snapshots K] [--dt DT] [--set NAME=VALUE ...] [--quiet]
@@ -29,7 +29,7 @@
 #include "io.h"
 #include "refsph.h"
 
-/** Exit codes (interfaces.md). */
+/** Exit codes (conventions.md "Interfaces"). */
 enum { EXIT_OK = 0, EXIT_FAILED = 1, EXIT_USAGE = 2 };
 
 /** Length of message buffers. */
@@ -215,8 +215,9 @@ static int parse_options(int argc, char **argv, struct options *o, char *msg) {
       if (parse_long(val, 0, 100000L, &o->snapshots))
         return snprintf(msg, MSG_LEN, "--snapshots is '%s', must be an integer >= 0", val), -1;
     } else if (!strcmp(name, "--threads")) {
-      if (parse_long(val, 1, 64, &lv))
-        return snprintf(msg, MSG_LEN, "--threads is '%s', must be an integer from 1 to 64", val),
+      if (parse_long(val, 1, REFSPH_MAX_THREADS, &lv))
+        return snprintf(msg, MSG_LEN, "--threads is '%s', must be an integer from 1 to %d", val,
+                        REFSPH_MAX_THREADS),
                -1;
       o->threads = (int)lv;
     } else if (!strcmp(name, "--mode")) {

@@ -1,6 +1,6 @@
 /**
  * @file scheduler.h
- * @brief The task scheduler (QuickSched semantics, engine-c.md "Tasks"): tasks with
+ * @brief The task scheduler (QuickSched semantics, how-it-works.md §7): tasks with
  * atomic wait counters and unlock lists, conflicts as hierarchical cell locks taken
  * with try-lock, one weight-ordered queue per thread, work stealing, sleeping on a
  * condition variable when nothing is runnable.

@@ -227,6 +227,9 @@ static void space_make_grid(struct space *s, double h_max) {
   s->ntop = s->cdim[0] * s->cdim[1] * s->cdim[2];
 }
 
+/* Long (about 150 lines) on purpose: the passes (largest h, keys and counting sort,
+ * top cells and trees, concatenation, task cells) share the buffers of one context
+ * and one unwinding path (fail:), which read best in one place. */
 int space_rebuild(struct space *s, struct threadpool *tp, struct error *err) {
   struct space_rebuild_ctx ctx;
   memset(&ctx, 0, sizeof ctx);

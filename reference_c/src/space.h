@@ -1,7 +1,7 @@
 /**
  * @file space.h
  * @brief The space: particles sorted by cell, the top-level grid and the cell trees
- * (engine-c.md "Space and cells").
+ * (how-it-works.md §6).
  *
  * The top-level grid has cells of side >= the largest search radius H_max = γ_K h_max
  * times a stretch margin, so that a particle's neighbours lie in its own or an

@@ -1,7 +1,7 @@
 /**
  * @file task.h
  * @brief Tasks: a unit of work on one or two cells, with a wait counter, the list of
- * tasks it unlocks, and the cells it locks (engine-c.md "Tasks").
+ * tasks it unlocks, and the cells it locks (how-it-works.md §6).
  */
 #ifndef REFSPH_TASK_H
 #define REFSPH_TASK_H

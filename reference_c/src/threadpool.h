@@ -1,7 +1,7 @@
 /**
  * @file threadpool.h
- * @brief A pool of threads for the loops between task phases (engine-c.md
- * "The threadpool"), after SWIFT's threadpool: threads wait until released, then
+ * @brief A pool of threads for the loops between task phases (how-it-works.md
+ * §9), after SWIFT's threadpool: threads wait until released, then
  * take chunks of an array from an atomic counter and call a mapper on each; the
  * calling thread works too.
  */

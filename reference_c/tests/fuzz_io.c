@@ -15,15 +15,14 @@
  * Where flips and bursts go (FUZZ_IO_REGION): by default the superblock (first 96
  * bytes) and the raw data of the six datasets, so that corrupted values (NaN, inf,
  * huge, negative, repeated ids) and a corrupted file signature/superblock are read.
- * FUZZ_IO_REGION=anywhere also corrupts the object headers and B-trees: there
- * libhdf5 1.10.8 (Debian 12) itself fails, in about 1 input in 40 under ASan (18 of
- * 800 flips and bursts, seed 20240611, 400 per class): heap-buffer-overflow and
- * heap-use-after-free in H5O__msg_iterate_real via H5O__attr_exists (attribute
- * message decode, from H5Aexists), leaks from the metadata cache's object-header
- * decode when it fails (H5C_protect, from H5Gopen2/H5Dopen2), and multi-terabyte
- * allocations from corrupted sizes (H5C_protect). Every such report has only
- * libhdf5 frames above the H5* call, so that class is excluded by default and
- * documented here; FUZZ_IO_REGION=superblock corrupts the superblock only.
+ * FUZZ_IO_REGION=anywhere also corrupts the object headers and B-trees. That region
+ * is excluded by default because there libhdf5 (1.10.8) itself is not robust under
+ * ASan: corrupted attribute messages give heap-buffer-overflow and use-after-free in
+ * H5O__msg_iterate_real (via H5Aexists), failed object-header decodes leak from the
+ * metadata cache (H5C_protect, from H5Gopen2/H5Dopen2), and corrupted sizes ask for
+ * multi-terabyte allocations; such reports have only libhdf5 frames above the H5*
+ * call, so they say nothing about the reader. FUZZ_IO_REGION=superblock corrupts
+ * the superblock only.
  *
  * Each input is read in a forked child (with an alarm against hangs), which checks
  * that the reader returns REFSPH_OK with sane arrays, or an error code with a

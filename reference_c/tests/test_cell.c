@@ -267,8 +267,8 @@ static void run_h_outgrows(int mode, double factor) {
 int main(void) {
   for (size_t c = 0; c < sizeof cfgs / sizeof cfgs[0]; c++)
     for (int mode = 0; mode < 2; mode++) run_cfg(&cfgs[c], mode, 1 + (int)(c % 3));
-  /* Under TSan (test_util.h) each far-h factor runs in one mode: these four runs were
-   * 100 of its 125 s. */
+  /* Under TSan (test_util.h) each far-h factor runs in one mode only: these runs are
+   * the bulk of the test's time there. */
   for (int mode = 0; mode < 2; mode++) {
     if (!TEST_UNDER_TSAN || mode == 1) run_h_outgrows(mode, 0.3);
     if (!TEST_UNDER_TSAN || mode == 0) run_h_outgrows(mode, 2.5);
