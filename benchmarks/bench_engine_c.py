@@ -1,4 +1,4 @@
-"""Benchmark of the C engine (issue 3): µs per particle-step, parallel efficiency,
+"""Benchmark of the C engine: µs per particle-step, parallel efficiency,
 tasks per step, scheduler overhead per task, non-tasked fraction and peak memory.
 
 Cases (all particles active, global step): ``sod_3d`` full size (the BCC lattices of

@@ -14,9 +14,10 @@ Every picture comes from the tools themselves, nothing is drawn by hand:
     one step of the C engine, one bar per task.
 ``cells``
     The oracle's neighbour search (`jaxsph.capacities.allocate`,
-    `jaxsph.oracle.cells.build`) on the initial conditions of ``sedov_2d`` (one grid level) and ``sod_2d`` (two
-    nested levels): particles coloured by cell, one particle's search radius, its
-    stencil of cells and the neighbours its table row holds.
+    `jaxsph.oracle.cells.build`) on the initial conditions of ``sedov_2d`` (one
+    grid level) and ``sod_2d`` (two nested levels): particles coloured by cell,
+    one particle's search radius, its stencil of cells and the neighbours its
+    table row holds.
 ``taskgraph``
     `jaxsph.engine_c.Engine.task_graph` and `Engine.task_dump` of one step: every
     task and dependency of a five-cell 1D toy in both modes, and the task and edge

@@ -32,6 +32,7 @@ from jaxsph.oracle.cells import (
     CellGrid,
     Level,
     build,
+    cell_side,
     row_candidates,
 )
 
@@ -164,10 +165,7 @@ def build_pairs(x, s, box, dim, shapes) -> int:
 
 def _occupancies(x, s, box, dim, shapes):
     """Host: per-level particle counts, own-cell and cumulative-cell occupancies."""
-    sides = []
-    for shape in shapes:
-        cand = [box[k] / shape[k] for k in range(dim) if shape[k] >= 3]
-        sides.append(min(cand) if cand else np.inf)
+    sides = [float(cell_side(shape, box, dim)) for shape in shapes]
     level = np.zeros(x.shape[0], int)
     for side in sides[:-1]:
         level += s > side
@@ -282,9 +280,8 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
 
 
 def _top_side(shapes, box, dim) -> float:
-    """Side of the coarsest level's cells (inf where no axis has 3 cells or more)."""
-    cand = [box[k] / shapes[-1][k] for k in range(dim) if shapes[-1][k] >= 3]
-    return min(cand) if cand else np.inf
+    """`cells.cell_side` of the coarsest level."""
+    return float(cell_side(shapes[-1], box, dim))
 
 
 def _reallocated_shapes(previous, fresh, x, s, box, dim, grid_margin, s_max, max_levels,

@@ -269,10 +269,9 @@ def repairable(err: int, diag: StepDiag, grid: cells.CellGrid, params: Params) -
         return True
     if float(_host(diag.h_ratio)) > 1.0:
         return True
-    box = np.asarray(params.box, float)
     s_max = float(_host(diag.s_max))
-    top = grid.levels[-1].ncell
-    return any(top[k] >= 3 and s_max > box[k] / top[k] for k in range(params.dim))
+    return s_max > float(cells.cell_side(grid.levels[-1].ncell, np.asarray(params.box, float),
+                                         params.dim))
 
 
 def drive(call: Callable, start: State, params: Params, grid: cells.CellGrid | None,

@@ -541,7 +541,9 @@ class Engine:
 
     # -- instrumentation --------------------------------------------------------------
     def stats(self) -> dict[str, Any]:
-        """Return the timings and counters of the last step (or initialise), ``how-it-works.md`` §10.
+        """Return the timings and counters of the last step (``how-it-works.md`` §10).
+
+        After `initialise` or `step`.
 
         Returns
         -------

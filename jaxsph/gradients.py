@@ -46,7 +46,7 @@ Rematerialisation
     one step's internals. In the grids `plan` returns, levels of more than
     `GRADIENT_ROW_CHUNK_PAIRS` pairs are applied in rematerialised row chunks
     (`cells.CellGrid.row_chunk_pairs`, `pairs.rowwise`), so a step's
-    internals are one chunk's (``benchmarks/RESULTS.md`` "Gradients").
+    internals are one chunk's (``benchmarks/RESULTS.md`` "Gradients (issue 5)").
 
 Case and parameter builders
     `case_builder` maps the case floats (Sod ``rho_L v_L P_L rho_R v_R P_R``,

@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from jaxsph.compilation import release_compiled_programs  # noqa: E402
-from jaxsph.oracle.state import KERNELS, Params, State  # noqa: E402
+from jaxsph.oracle.state import KERNELS, PARAM_DEFAULTS, Params, State  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -54,7 +54,7 @@ DIM_KERNEL_LOOPS = [pytest.param(d, k, id=f"dim={d}-kernel={k}",
                                  marks=() if k == "cubic_spline" else pytest.mark.slow)
                     for d in DIMS for k in KERNELS]
 DIM = [pytest.param(d, id=f"dim={d}") for d in DIMS]
-ETA = 1.2348
+ETA = PARAM_DEFAULTS["eta"]
 
 
 def lattice(n: int, dim: int, box=(1.0, 1.0, 1.0)) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 The deliberate-bug tests copy `reference_c/`, change one term of the physics,
 build that library, and assert that the cross-check fails and names the phase
-and field where the bug lives (issue 4).
+and field where the bug lives.
 """
 
 import json
@@ -20,7 +20,7 @@ from jaxsph.compare import RTOL_LOCKSTEP
 from jaxsph.oracle.state import State
 
 REPO = Path(__file__).resolve().parent.parent
-LOCKSTEP_STEPS = 5  # issue 4: "lockstep cross-checks of >= 5 steps on all six cases"
+LOCKSTEP_STEPS = 5  # lockstep cross-checks of at least 5 steps on all six cases
 
 pytestmark = pytest.mark.skipif(not engine_c.available(), reason="C engine library not built")
 

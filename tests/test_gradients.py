@@ -1,4 +1,4 @@
-"""The differentiable oracle (issue 5): h solve, loops, steps, parameters, ensembles.
+"""The differentiable oracle: h solve, loops, steps, parameters, ensembles.
 
 Finite differences are central, ``(f(p + eps t) - f(p - eps t)) / (2 eps)`` along a
 random direction ``t`` whose components are scaled to each input's natural size:

@@ -1,4 +1,4 @@
-"""The worked inverse problem of issue 5: validation/inverse_sod.py converges (~1 min: slow)."""
+"""The worked inverse problem: validation/inverse_sod.py converges (~1 min: slow)."""
 
 import importlib.util
 import json

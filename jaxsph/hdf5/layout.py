@@ -13,6 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from jaxsph.oracle.state import PARAM_DEFAULTS
+
 #: Number of SWIFT particle types (Gas, DM, DMBackground, Sink, Stars, BH, Neutrino).
 N_PART_TYPES = 7
 #: The group of the gas particles, the only type jaxsph reads and writes.
@@ -56,7 +58,7 @@ class HDF5Field(NamedTuple):
     gamma_exponents: tuple[float, float, float, float, float]
     description: str
 
-    def unit_exponents(self, gamma: float = 5.0 / 3.0) -> tuple[float, ...]:
+    def unit_exponents(self, gamma: float = PARAM_DEFAULTS["gamma"]) -> tuple[float, ...]:
         """Return the unit exponents for adiabatic index ``gamma``."""
         return tuple(float(e + gamma * g) for e, g in zip(self.exponents, self.gamma_exponents,
                                                                strict=True))

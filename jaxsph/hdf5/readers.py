@@ -17,6 +17,7 @@ import numpy as np
 from jaxsph import checks
 from jaxsph.checks import InputError
 from jaxsph.hdf5.layout import GAS_GROUP, IC_ROWS, STATE_ROWS
+from jaxsph.oracle.state import PARAM_DEFAULTS
 from jaxsph.units import CGS, UnitSystem
 
 
@@ -373,7 +374,7 @@ def read_snapshot(path):
     state = state.replace(dt=jnp.asarray(dt, dtype=jnp.float64),
                           error=jnp.asarray(int(err), dtype=jnp.int32))
     meta = _meta(hdr)
-    gamma = hydro.get("Adiabatic index", 5.0 / 3.0)
+    gamma = hydro.get("Adiabatic index", PARAM_DEFAULTS["gamma"])
     meta.update(params=_params_from(parameters), parameters=parameters, hydro_scheme=hydro,
                 gamma=float(np.asarray(gamma).reshape(-1)[0]), absent=tuple(absent))
     return state, meta

@@ -31,6 +31,7 @@ from jaxsph.hdf5.layout import (
     HDF5Field,
 )
 from jaxsph.oracle.kernels import kernel_gamma
+from jaxsph.oracle.state import PARAM_DEFAULTS
 from jaxsph.units import CGS, UnitSystem
 
 _KERNEL_NAMES = {"cubic_spline": "Cubic spline (M4)", "wendland_c2": "Wendland C2"}
@@ -149,7 +150,7 @@ def write_ics(path, state, box, dim: int, units: UnitSystem | None = None,
     with _h5_file(path) as f:
         _write_header(f, arrs["x"].shape[0], box, dim, float(arrs["t"]))
         _write_units(f, units, groups=("Units",))
-        _write_gas(f, arrs, units, 5.0 / 3.0, snapshot=False)
+        _write_gas(f, arrs, units, PARAM_DEFAULTS["gamma"], snapshot=False)
 
 
 def write_snapshot(path, state, params, *, time: float | None = None,

@@ -349,16 +349,40 @@ def stencil_offsets(ncell, dim):
     return np.stack([g.reshape(-1) for g in grid], axis=-1)
 
 
+def cell_side(ncell, box, dim: int):
+    """Return the cell side that bounds a search radius on a grid of ``ncell`` cells.
+
+    The one rule of the neighbour search: a search radius fits a grid when it is
+    at most the smallest cell side over the active axes with 3 cells or more; an
+    axis of fewer cells is searched whole, so it sets no bound (inf where no axis
+    has 3 cells). Used by the build (traced), the host's capacities and the
+    driver's repair decision.
+
+    Parameters
+    ----------
+    ncell : tuple of int
+        Cells per axis.
+    box : array_like, shape (3,)
+        Box sides.
+    dim : int
+        Number of active axes.
+
+    Returns
+    -------
+    float scalar array
+        The bounding side.
+    """
+    box = jnp.asarray(box)
+    side = jnp.asarray(jnp.inf, box.dtype)
+    for k in range(dim):
+        if ncell[k] >= 3:
+            side = jnp.minimum(side, box[k] / ncell[k])
+    return side
+
+
 def _level_sides(box, grid: CellGrid, dim: int):
-    """Cell side limiting the search radius on each level (inf where no axis has >= 3 cells)."""
-    sides = []
-    for lv in grid.levels:
-        side = jnp.asarray(jnp.inf, box.dtype)
-        for k in range(dim):
-            if lv.ncell[k] >= 3:
-                side = jnp.minimum(side, box[k] / lv.ncell[k])
-        sides.append(side)
-    return sides
+    """`cell_side` of every level."""
+    return [cell_side(lv.ncell, box, dim) for lv in grid.levels]
 
 
 def _blocks(starts, occupancy, cap, fill, values=None):
