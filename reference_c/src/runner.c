@@ -4,12 +4,44 @@
  */
 #include "runner.h"
 
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "cell.h"
 #include "engine.h"
 #include "refsph.h"
 #include "task.h"
+
+void runner_dopair_recurse(struct runner *r, int ci, int cj,
+                           const struct runner_leaf_loop *loop) {
+  const struct refsph_engine *e = r->e;
+  const struct cell *a = &e->s.cells[ci], *b = &e->s.cells[cj];
+  if (a->count == 0 || b->count == 0) return;
+  const double reach = e->kernel.gamma * fmax(a->h_max, b->h_max) + a->dx_max + b->dx_max;
+  if (!cell_within(cell_box_dist2(&e->s.geom, a, b), reach)) return;
+  if (a->split && (!b->split || a->count >= b->count)) {
+    for (int k = 0; k < a->nprogeny; k++) runner_dopair_recurse(r, a->progeny[k], cj, loop);
+  } else if (b->split) {
+    for (int k = 0; k < b->nprogeny; k++) runner_dopair_recurse(r, ci, b->progeny[k], loop);
+  } else {
+    loop->pair(r, a, b);
+  }
+}
+
+void runner_doself_recurse(struct runner *r, int c, const struct runner_leaf_loop *loop) {
+  const struct cell *cell = &r->e->s.cells[c];
+  if (cell->count == 0) return;
+  if (!cell->split) {
+    loop->self(r, cell);
+    return;
+  }
+  for (int k = 0; k < cell->nprogeny; k++) {
+    runner_doself_recurse(r, cell->progeny[k], loop);
+    for (int l = k + 1; l < cell->nprogeny; l++)
+      runner_dopair_recurse(r, cell->progeny[k], cell->progeny[l], loop);
+  }
+}
 
 /** @brief Free a cache's arrays. */
 static void runner_cache_clean(struct cache *c) {

@@ -15,6 +15,7 @@
 #include "iact.h"
 #include "part.h"
 
+struct cell;
 struct refsph_engine;
 struct task;
 struct hydro_props;
@@ -58,6 +59,30 @@ void runner_clean(struct runner *r);
 
 /** @brief Run task @p t (scheduler_task_fn; ctx is the engine). */
 void runner_run_task(void *ctx, int runner, struct task *t);
+
+/**
+ * @brief A pair loop's work on leaf cells: within one leaf, and between two leaves.
+ *
+ * The density and force loops recurse through the cell tree the same way
+ * (runner_doself_recurse, runner_dopair_recurse) and differ only in these.
+ */
+struct runner_leaf_loop {
+  void (*self)(struct runner *r, const struct cell *c);
+  void (*pair)(struct runner *r, const struct cell *ci, const struct cell *cj);
+};
+
+/**
+ * @brief All pairs within cell @p c: its children's self and pair interactions,
+ * recursively, a leaf by @p loop->self.
+ */
+void runner_doself_recurse(struct runner *r, int c, const struct runner_leaf_loop *loop);
+/**
+ * @brief All pairs between cells @p ci and @p cj within reach (kernel support of the
+ * larger h_max plus both cells' drift): recurse into the larger split cell; two
+ * leaves by @p loop->pair.
+ */
+void runner_dopair_recurse(struct runner *r, int ci, int cj,
+                           const struct runner_leaf_loop *loop);
 
 /* Density loop (runner_density.c). */
 /** @brief Symmetric density sums within cell @p c (recursing into its children). */

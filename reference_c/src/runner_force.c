@@ -95,33 +95,16 @@ static void runner_dopair_force_leaf(struct runner *r, const struct cell *ci,
   for (int j = 0; j < b->n; j++) runner_force_add(&e->s.parts[b->idx[j]], &b->facc[j]);
 }
 
+/** The force loop's leaf interactions, for the shared cell-tree recursion. */
+static const struct runner_leaf_loop runner_force_leaves = {
+    .self = runner_doself_force_leaf, .pair = runner_dopair_force_leaf};
+
 void runner_dopair_force(struct runner *r, int ci, int cj) {
-  const struct refsph_engine *e = r->e;
-  const struct cell *a = &e->s.cells[ci], *b = &e->s.cells[cj];
-  if (a->count == 0 || b->count == 0) return;
-  const double reach = e->kernel.gamma * fmax(a->h_max, b->h_max) + a->dx_max + b->dx_max;
-  if (!cell_within(cell_box_dist2(&e->s.geom, a, b), reach)) return;
-  if (a->split && (!b->split || a->count >= b->count)) {
-    for (int k = 0; k < a->nprogeny; k++) runner_dopair_force(r, a->progeny[k], cj);
-  } else if (b->split) {
-    for (int k = 0; k < b->nprogeny; k++) runner_dopair_force(r, ci, b->progeny[k]);
-  } else {
-    runner_dopair_force_leaf(r, a, b);
-  }
+  runner_dopair_recurse(r, ci, cj, &runner_force_leaves);
 }
 
 void runner_doself_force(struct runner *r, int c) {
-  const struct cell *cell = &r->e->s.cells[c];
-  if (cell->count == 0) return;
-  if (!cell->split) {
-    runner_doself_force_leaf(r, cell);
-    return;
-  }
-  for (int k = 0; k < cell->nprogeny; k++) {
-    runner_doself_force(r, cell->progeny[k]);
-    for (int l = k + 1; l < cell->nprogeny; l++)
-      runner_dopair_force(r, cell->progeny[k], cell->progeny[l]);
-  }
+  runner_doself_recurse(r, c, &runner_force_leaves);
 }
 
 /** @brief Gather the force on every particle of @p tc from one leaf (or recurse). */
