@@ -150,7 +150,7 @@ def allocate(state: State, params: Params, *, previous: cells.CellGrid | None = 
         margin = max(margin, previous.search_margin)
         kwargs.setdefault("chunk_pairs", previous.chunk_pairs)
     # A call whose tables overflowed solved h on truncated neighbour sets: its h
-    # iterates (h_ratio, s_max) may be anything (1e59 was seen), so only its capacities
+    # iterates (h_ratio, s_max) may be anything, so only its capacities
     # are repaired now; the redo measures h on complete tables. An h iterate can also
     # overshoot on complete tables (a far first guess): no search radius beyond half
     # the box, and a bounded margin growth per redo.
