@@ -72,8 +72,8 @@ def bucket(n: int) -> int:
 _build_jit = sized_jit(build, static_argnames=("grid", "dim"))
 
 
-def grid_shape(s_max: float, box, dim: int,
-               grid_margin: float = GRID_MARGIN) -> tuple[int, int, int]:
+def grid_shape(s_max: float, box, dim: int, grid_margin: float = GRID_MARGIN,
+               max_cells: int | None = None) -> tuple[int, int, int]:
     """Cells per axis of a grid whose cells hold a search radius (host side).
 
     Parameters
@@ -86,20 +86,31 @@ def grid_shape(s_max: float, box, dim: int,
         Number of active axes.
     grid_margin : float
         Cell side >= grid_margin · s_max, so h may grow before a reallocation.
+    max_cells : int, optional
+        Most cells in all: a box far larger than the search radii (sides of
+        1e308, say) gets coarser cells along its longest axes instead of an
+        unbounded count. A grid of ordinary cases holds fewer cells than
+        particles and never reaches the bound `_level_shapes` passes (4 N + 64).
 
     Returns
     -------
     tuple of int
-        ``max(1, floor(L_k / (grid_margin s_max)))`` on the active axes, 1 elsewhere.
+        ``max(1, floor(L_k / (grid_margin s_max)))`` on the active axes (the
+        longest halved while the total exceeds ``max_cells``), 1 elsewhere.
     """
     box = np.asarray(box, dtype=float)
     side = grid_margin * float(s_max)
     out = []
     for k in range(3):
         if k < dim and side > 0:
-            out.append(max(1, int(math.floor(box[k] / side))))
+            with np.errstate(over="ignore"):      # a huge box: inf cells, bounded below
+                count = box[k] / side
+            out.append(max(1, int(math.floor(min(count, max_cells or 2**62)))))
         else:
             out.append(1)
+    while max_cells is not None and math.prod(out) > max_cells:
+        k = out.index(max(out))
+        out[k] = max(1, out[k] // 2)
     return tuple(out)
 
 
@@ -111,7 +122,7 @@ def _level_shapes(x, s, box, dim, grid_margin, s_max, max_levels, level_pairs):
     about 4 cells per particle), less the finest ones where fewer levels already
     keep the build within ``level_pairs`` candidate pairs (`build_pairs`).
     """
-    top = grid_shape(s_max, box, dim, grid_margin)
+    top = grid_shape(s_max, box, dim, grid_margin, max_cells=4 * s.shape[0] + 64)
     sides = [box[k] / top[k] for k in range(dim)]
     n_lev = 1
     s_min = float(np.min(s))

@@ -429,7 +429,9 @@ def build_ics(name: str, size: str = "ci", units=None, **overrides):
     for key in PARAM_OVERRIDES:
         if key in over:
             pvals[key] = over.pop(key)
-    checks.check_kernel(pvals["kernel"])
+    # The parameters as a whole, before anything is computed with them (gamma = 1 would
+    # divide by zero in the set-up); traced values are checked by the caller.
+    checks.check_params({k: v for k, v in pvals.items() if checks.is_concrete(v)})
     ism = False
     if units is not None and not (isinstance(units, str) and units.lower() in ("cgs", "code")):
         if isinstance(units, str) and units.lower() == "ism" and name == "sedov_3d":

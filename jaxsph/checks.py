@@ -108,7 +108,8 @@ def check_particles(x, v, m, h, u, ids, box, dim, kernel: str = "cubic_spline") 
     """Check initial-condition arrays; raise `InputError` naming the first problem.
 
     In order: shapes and dtypes (float64 only, integer ids), N > 0, finite x, v,
-    m, h, u, then ``m > 0``, ``h > 0``, ``u >= 0``, ids ``>= 0``, zero
+    m, h, u, then ``m > 0``, ``h > 0``, ``u >= 0``, m and h normal numbers
+    (``>= 2.2250738585072014e-308``, not subnormal), ids ``>= 0``, zero
     components at and beyond ``dim``, positions in ``[0, L)`` on the active
     axes, search radius ``gamma_K h < L/2`` on the active axes
     (``docs/conventions.md`` "Neighbours"), unique ids. The first offending
@@ -179,6 +180,14 @@ def _check_signs(arrays: dict, ids: np.ndarray) -> None:
             i = _first(bad)
             raise InputError(f"{name} of particle {ids[i]} is {fmt(arrays[name][i])}, "
                              f"must be {rule}", field=name, particle_id=int(ids[i]))
+    tiny = float(np.finfo(np.float64).tiny)
+    for name in ("m", "h"):  # subnormal: m / h^dim and the forces overflow or lose all digits
+        bad = arrays[name] < tiny
+        if bad.any():
+            i = _first(bad)
+            raise InputError(f"{name} of particle {ids[i]} is {fmt(arrays[name][i])}, must be "
+                             f">= {tiny!r} (the smallest normal float64)", field=name,
+                             particle_id=int(ids[i]))
     if (ids < 0).any():
         i = _first(ids < 0)
         raise InputError(f"id of particle {ids[i]} is {ids[i]}, must be >= 0", field="id",
@@ -228,3 +237,108 @@ def _check_unique(ids: np.ndarray) -> None:
         shown = ", ".join(str(j) for j in where[:4]) + (", ..." if where.size > 4 else "")
         raise InputError(f"id {dup} is used by {where.size} particles (at indices {shown}), "
                          "ids must be unique", field="id", particle_id=int(dup))
+
+
+# ------------------------------------------------------------------ run parameters
+
+#: The one table of run-parameter rules (``docs/conventions.md`` "Bad input"):
+#: name -> (kind, low, low_inclusive, infinite allowed). ``kind`` is ``"int"``
+#: (an integer, not a bool, not a float with a fraction) or ``"float"`` (a real
+#: number: not a bool, a string or a complex). ``Params.check`` applies it to the
+#: float and integer parameters; the C engine's ``engine_check_params``
+#: (``reference_c/src/engine_fields.c``) holds the same rules in the same order.
+PARAM_RULES: dict[str, tuple[str, float, bool, bool]] = {
+    "eta": ("float", 0.0, False, False),
+    "h_tolerance": ("float", 0.0, False, False),
+    "max_h_iterations": ("int", 1, True, False),
+    "h_min": ("float", 0.0, True, False),
+    "h_max": ("float", 0.0, False, True),
+    "gamma": ("float", 1.0, False, False),
+    "alpha": ("float", 0.0, True, False),
+    "cfl": ("float", 0.0, False, False),
+    "max_volume_change": ("float", 1.0, False, False),
+    "dt_max": ("float", 0.0, False, True),
+}
+
+
+def _real(name: str, value, kind: str):
+    """Return ``value`` as a Python float or int, or raise `InputError` naming ``name``."""
+    arr = np.asarray(value) if not isinstance(value, (str, bytes)) else None
+    if (arr is None or isinstance(value, (bool, np.bool_)) or arr.dtype.kind not in "iuf"
+            or arr.size != 1):
+        raise InputError(f"{name} is {value!r}, must be "
+                         f"{'an integer' if kind == 'int' else 'a real number'}", field=name)
+    val = arr.reshape(-1)[0]
+    if kind == "int":
+        if arr.dtype.kind == "f" and not (np.isfinite(val) and float(val).is_integer()):
+            raise InputError(f"{name} is {fmt(val)}, must be an integer", field=name)
+        return int(val)
+    return float(val)
+
+
+def check_param(name: str, value):
+    """Check one run parameter against `PARAM_RULES`; return it as a float or int."""
+    kind, low, inclusive, inf_ok = PARAM_RULES[name]
+    val = _real(name, value, kind)
+    # Floats as repr() shows them ("1.0"), integers as integers: the C engine's words.
+    shown, bound = (repr(float(val)), repr(float(low))) if kind == "float" else (val, low)
+    if kind == "float" and not (np.isfinite(val) or (inf_ok and val == np.inf)):
+        raise InputError(f"{name} is {shown}, must be finite"
+                         + (" (or inf)" if inf_ok else ""), field=name)
+    if not (val >= low if inclusive else val > low):
+        raise InputError(f"{name} is {shown}, must be {'>=' if inclusive else '>'} {bound}",
+                         field=name)
+    return val
+
+
+def check_params(values: dict) -> dict:
+    """Check a mapping of run parameters as a whole; return the checked values.
+
+    Every key must be ``dim``, ``box``, ``kernel`` or a key of `PARAM_RULES`;
+    each value is checked by its rule, then ``h_min < h_max``. Raises
+    `InputError` naming the first offending parameter.
+    """
+    out = {}
+    for name, value in values.items():
+        if name == "dim":
+            out[name] = check_dim(value)
+        elif name == "box":
+            out[name] = tuple(float(b) for b in check_box(value))
+        elif name == "kernel":
+            out[name] = check_kernel(value)
+        elif name in PARAM_RULES:
+            out[name] = check_param(name, value)
+        else:
+            raise InputError(f"unknown parameter {name!r}; known: dim, box, kernel, "
+                             f"{', '.join(PARAM_RULES)}", field=name)
+    if "h_min" in out and "h_max" in out and not out["h_min"] < out["h_max"]:
+        raise InputError(f"h_min, h_max are {out['h_min']!r}, {out['h_max']!r}: "
+                         "need 0 <= h_min < h_max", field="h_min")
+    return out
+
+
+def check_run_options(t0: float | None = None, t_end=None, steps=None, dt=None,
+                      snapshots=None, threads=None) -> None:
+    """Check a run's options before anything is computed (``--t-end``, ``--steps``, ...).
+
+    ``t_end`` finite and after the start ``t0`` (where known); ``steps`` an
+    integer >= 0; ``dt`` finite and > 0; ``snapshots`` an integer >= 0;
+    ``threads`` an integer >= 1. Raises `InputError` naming the option.
+    """
+    if t_end is not None:
+        t = _real("t_end", t_end, "float")
+        if not np.isfinite(t):
+            raise InputError(f"t_end is {fmt(t)}, must be finite", field="t_end")
+        if t0 is not None and not t >= t0:
+            raise InputError(f"t_end is {fmt(t)}, before the start time {fmt(t0)}",
+                             field="t_end")
+    if dt is not None:
+        d = _real("dt", dt, "float")
+        if not (np.isfinite(d) and d > 0):
+            raise InputError(f"dt is {fmt(d)}, must be finite and > 0", field="dt")
+    for name, value, low in (("steps", steps, 0), ("snapshots", snapshots, 0),
+                             ("threads", threads, 1)):
+        if value is not None:
+            v = _real(name, value, "int")
+            if v < low:
+                raise InputError(f"{name} is {v}, must be >= {low}", field=name)

@@ -7,6 +7,7 @@ what is wrong, no traceback).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -94,8 +95,10 @@ def cmd_ics(args) -> int:
 
 def cmd_run(args) -> int:
     """Run a case or an IC file with one engine, writing snapshots."""
-    from jaxsph import simulate
+    from jaxsph import checks, simulate
 
+    checks.check_run_options(t_end=args.t_end, steps=args.steps, dt=args.dt,
+                             snapshots=args.snapshots, threads=args.threads)
     state, params, info, meta = _load_input(args)
     if args.steps is None and args.t_end is None:
         if info is None:
@@ -105,6 +108,7 @@ def cmd_run(args) -> int:
         state, params, engine=args.engine, t_end=args.t_end, steps=args.steps, dt=args.dt,
         threads=args.threads, mode=args.mode, snapshots=args.snapshots,
         outdir=Path(args.output), units=meta.get("units"), progress=not args.quiet,
+        overwrite=args.overwrite, command=" ".join(["jaxsph"] + list(args.argv)),
     )
     c = result.conservation
     print(f"{result.n_steps} steps to t = {result.t:.6g} in {result.wall:.2f} s "
@@ -134,8 +138,14 @@ def cmd_validate(args) -> int:
 
 def cmd_crosscheck(args) -> int:
     """Step-by-step comparison of the C engine with the oracle."""
-    from jaxsph import crosscheck
+    from jaxsph import checks, crosscheck
 
+    checks.check_run_options(t_end=args.t_end, steps=args.steps, dt=args.dt,
+                             threads=args.threads)
+    if args.rtol is not None and not (math.isfinite(args.rtol) and args.rtol > 0):
+        raise UsageError(f"--rtol is {args.rtol}, must be finite and > 0")
+    if args.report:
+        crosscheck.check_report_path(args.report)
     state, params, info, _ = _load_input(args)
     steps = args.steps if args.steps is not None or args.t_end is not None else 5
     report = crosscheck.run(state, params, steps=steps, threads=args.threads,
@@ -212,6 +222,8 @@ def _add_run(sub):
     sp.add_argument("--dt", type=float, default=None, help="fixed time step")
     sp.add_argument("--snapshots", type=int, default=2, help="snapshots incl. first and last")
     sp.add_argument("-o", "--output", default="out", metavar="DIR")
+    sp.add_argument("--overwrite", action="store_true",
+                    help="replace another run's series in DIR (removed first)")
     sp.set_defaults(func=cmd_run)
 
 
@@ -260,6 +272,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)
         if not getattr(args, "command", None):
             parser.print_help()
             return EXIT_USAGE
@@ -271,10 +284,14 @@ def main(argv=None) -> int:
         return EXIT_USAGE
     except (ValueError, KeyError, FileNotFoundError, OSError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"jaxsph: error: {msg}", file=sys.stderr)
+        print(f"jaxsph: error: {' '.join(str(msg).split())}", file=sys.stderr)
+        return EXIT_USAGE
+    except MemoryError as exc:  # bad input too large for this machine
+        print(f"jaxsph: error: out of memory{': ' + str(exc) if str(exc) else ''}",
+              file=sys.stderr)
         return EXIT_USAGE
     except RuntimeError as exc:  # a numerical failure of a run (e.g. h did not converge)
-        print(f"jaxsph: failed: {exc}", file=sys.stderr)
+        print(f"jaxsph: failed: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_CHECK_FAILED
     except KeyboardInterrupt:
         print("jaxsph: interrupted", file=sys.stderr)

@@ -226,6 +226,35 @@ def _without(state, names):
 FREE_RUN_L1 = 1e-2
 
 
+def check_report_path(path) -> Path:
+    """Check, before a comparison starts, that a report can be written to ``path``.
+
+    The directory must exist and take a new file (one is made and removed, as
+    the atomic writer will); ``path`` must not be a directory. Raises
+    `jaxsph.checks.InputError` naming the path.
+    """
+    import os
+    import tempfile
+
+    from jaxsph.checks import InputError
+
+    path = Path(path)
+    directory = path.resolve().parent if path.name else path
+    if path.is_dir():
+        raise InputError(f"--report {path}: is a directory, need a file name", field="report")
+    if not directory.is_dir():
+        raise InputError(f"--report {path}: directory {directory} does not exist",
+                         field="report")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
+        os.remove(tmp)
+    except OSError as err:
+        raise InputError(f"--report {path}: cannot write in {directory}: "
+                         f"{err.strerror or err}", field="report") from None
+    return path
+
+
 def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "symmetric",
         lockstep: bool = True, rtol: float | None = None, dt: float | None = None,
         t_end: float | None = None, progress: bool = True) -> CrosscheckReport:

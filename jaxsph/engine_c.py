@@ -13,9 +13,18 @@ in the state's particle order::
         new = eng.state()           # a State again
 
 Where the library is looked for, in order: the environment variable
-``JAXSPH_REFSPH_LIB`` (a path to ``librefsph.so``), ``jaxsph/lib/librefsph.so`` next
-to this module (an installed wheel), then ``<repo>/build/**/librefsph.so`` (a
-development build: ``cmake -S reference_c -B build/c && cmake --build build/c``).
+``JAXSPH_REFSPH_LIB`` (a path to ``librefsph.so``, used as given), ``jaxsph/lib/librefsph.so``
+next to this module (an installed wheel), then the development builds
+``<repo>/build/*/librefsph.so`` in name order (``cmake -S reference_c -B build/c &&
+cmake --build build/c``), the first whose build id matches.
+
+Build id: the library exports ``refsph_build_id()``, the SHA-256 of the sources it was
+built from (``reference_c/cmake/refsph_id.cmake``). The binding expects
+`expected_build_id`: ``$JAXSPH_REFSPH_BUILD_ID`` if set, else the same hash over the
+``reference_c/`` beside the package (a checkout), else the id recorded at build time in
+``jaxsph/lib/refsph_build_id.txt`` (a wheel); a library with another id is refused
+(`LibraryMismatch`), so a stale build is never the one run. `library_path` and
+`build_id` say which file was loaded.
 
 Errors of the C library come back as `ValueError` (bad input, ``REFSPH_EINVAL``) or
 `RuntimeError` (no convergence, no memory, no threads) carrying the C message, e.g.
@@ -25,7 +34,9 @@ Errors of the C library come back as `ValueError` (bad input, ``REFSPH_EINVAL``)
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import os
+import re
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -47,7 +58,11 @@ FIELDS = ("id", "x", "v", "m", "h", "u", "rho", "rho_dh", "wcount", "wcount_dh",
 SUBTYPES: tuple[str, ...] = ()
 
 _ENV = "JAXSPH_REFSPH_LIB"
+_ENV_ID = "JAXSPH_REFSPH_BUILD_ID"
 _LIBNAME = "librefsph.so"
+_ID_FILE = "refsph_build_id.txt"
+#: The marker before the 64 hex digits of the id in the library file (build_id.c).
+_ID_MARKER = re.compile(rb"refsph-build-id:([0-9a-f]{64})")
 
 
 class _Params(ctypes.Structure):
@@ -91,6 +106,49 @@ TASK_DTYPE = np.dtype([("type", "i4"), ("type_name", "U16"), ("subtype", "i4"),
                        ("task_id", "i4"), ("tic", "f8"), ("toc", "f8")])
 
 
+def source_build_id(root) -> str:
+    """Return the build id of the engine sources under ``root`` (a ``reference_c`` dir).
+
+    The SHA-256 of the manifest of ``src/*.c``, ``src/*.h`` and ``include/*.h``: one line
+    (``<relative path> <sha256 of the file>`` and a newline) per file, sorted by path, as
+    ``reference_c/cmake/refsph_id.cmake`` computes it at build time.
+    """
+    root = Path(root)
+    files = sorted(p.relative_to(root).as_posix() for pattern in ("src/*.c", "src/*.h",
+                                                                  "include/*.h")
+                   for p in root.glob(pattern) if p.is_file())
+    manifest = "".join(f"{f} {hashlib.sha256((root / f).read_bytes()).hexdigest()}\n"
+                       for f in files)
+    return hashlib.sha256(manifest.encode()).hexdigest()
+
+
+def expected_build_id() -> str | None:
+    """Return the build id this package expects of the library (module docstring).
+
+    Returns ``None`` where nothing records one (neither sources nor a recorded id).
+    """
+    env = os.environ.get(_ENV_ID)
+    if env:
+        return env.strip()
+    here = Path(__file__).resolve().parent
+    src = here.parent / "reference_c"
+    if (src / "src").is_dir() and (src / "include").is_dir():
+        return source_build_id(src)
+    recorded = here / "lib" / _ID_FILE
+    if recorded.is_file():
+        return recorded.read_text().strip()
+    return None
+
+
+def library_build_id(path) -> str | None:
+    """Return the build id embedded in the library file ``path``, without loading it."""
+    try:
+        found = _ID_MARKER.search(Path(path).read_bytes())
+    except OSError:
+        return None
+    return found.group(1).decode() if found else None
+
+
 def _candidates() -> list[Path]:
     """Library paths to try, best first."""
     out = []
@@ -101,9 +159,11 @@ def _candidates() -> list[Path]:
     out.append(here / "lib" / _LIBNAME)
     build = here.parent / "build"
     if build.is_dir():
-        # Development builds, newest first; sanitizer builds cannot be dlopen'ed alone.
-        found = [p for p in build.rglob(_LIBNAME) if "sanitize" not in str(p)]
-        out.extend(sorted(found, key=lambda p: p.stat().st_mtime, reverse=True))
+        # Development builds in name order (never "the newest"); sanitizer builds cannot
+        # be dlopen'ed alone.
+        found = [p for p in build.glob(f"*/{_LIBNAME}") if "sanitize" not in p.parent.name]
+        found += [p for p in build.glob(f"*/reference_c/{_LIBNAME}")]
+        out.extend(sorted(found))
     return out
 
 
@@ -121,11 +181,22 @@ def find_library() -> Path:
         If no library is found; the message says how to build one.
     """
     env = os.environ.get(_ENV)
-    if env and not Path(env).is_file():
-        raise FileNotFoundError(f"{_ENV} is {env!r}, which is not a file")
+    if env:
+        if not Path(env).is_file():
+            raise FileNotFoundError(f"{_ENV} is {env!r}, which is not a file")
+        return Path(env)
+    want = expected_build_id()
+    stale = []
     for path in _candidates():
         if path.is_file():
-            return path
+            got = library_build_id(path)
+            if want is None or got == want:
+                return path
+            stale.append(f"{path} (build id {got})")
+    if stale:
+        raise LibraryMismatch(
+            f"no librefsph.so built from this package's sources (build id {want}); found "
+            f"only {', '.join(stale)}: rebuild (`cmake --build build/c`) or set {_ENV}")
     raise FileNotFoundError(
         "the C engine library librefsph.so was not found: install the package with "
         "`pip install .`, or build it with `cmake -S reference_c -B build/c && cmake --build "
@@ -133,10 +204,25 @@ def find_library() -> Path:
 
 
 _LIB: ctypes.CDLL | None = None
+#: The file `_LIB` was loaded from, and its build id.
+_LIB_PATH: Path | None = None
+_LIB_ID: str | None = None
 
 
 class LibraryMismatch(OSError):
-    """The library found lacks a function this binding needs (an older build)."""
+    """The library is not the one this package expects: another build id, or older."""
+
+
+def library_path() -> Path:
+    """Return the file the binding loaded (loading it if need be)."""
+    _lib()
+    return _LIB_PATH
+
+
+def build_id() -> str:
+    """Return the build id of the loaded library (``refsph_build_id()``)."""
+    _lib()
+    return _LIB_ID
 
 
 def _read_tables(lib: ctypes.CDLL) -> None:
@@ -189,10 +275,23 @@ def struct_layout(name: str) -> tuple[int, list[tuple[str, int, int]]]:
 
 def _lib() -> ctypes.CDLL:
     """Load the library once, read its tables and declare the prototypes."""
-    global _LIB
+    global _LIB, _LIB_PATH, _LIB_ID
     if _LIB is not None:
         return _LIB
-    lib = ctypes.CDLL(str(find_library()))
+    path = find_library().resolve()
+    lib = ctypes.CDLL(str(path))
+    try:
+        lib.refsph_build_id.restype = ctypes.c_char_p
+        lib.refsph_build_id.argtypes = []
+    except AttributeError as exc:
+        raise LibraryMismatch(f"{path} has no refsph_build_id: it is older than "
+                              "jaxsph/engine_c.py; rebuild it") from exc
+    got = lib.refsph_build_id().decode()
+    want = expected_build_id()
+    if want is not None and got != want:
+        raise LibraryMismatch(
+            f"{path} was built from other sources (build id {got}) than this package's "
+            f"({want}): rebuild it (`cmake --build build/c`), or set {_ENV_ID} to accept it")
     _read_tables(lib)
     c_int, c_double, c_size_t, c_char_p = ctypes.c_int, ctypes.c_double, ctypes.c_size_t, \
         ctypes.c_char_p
@@ -244,7 +343,7 @@ def _lib() -> ctypes.CDLL:
     lib.refsph_engine_task_graph.argtypes = [vp, ctypes.POINTER(c_int),
                                              ctypes.POINTER(c_size_t)]
     lib.refsph_engine_task_graph.restype = c_int
-    _LIB = lib
+    _LIB, _LIB_PATH, _LIB_ID = lib, path, got
     return lib
 
 

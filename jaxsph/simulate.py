@@ -9,13 +9,28 @@ and reports the conserved totals' drift (`jaxsph.diagnostics`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import datetime
+import glob
+import json
+import math
+import os
+import socket
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from jaxsph import diagnostics
+from jaxsph import checks, diagnostics
+from jaxsph.checks import InputError
+
+#: The manifest a run writes beside its snapshots (``docs/conventions.md`` "Output
+#: directories"), and the lock file it holds while it writes; the C engine
+#: (``refsph --out``) uses the same names and the same rules.
+MANIFEST = "manifest.hdf5"
+LOCK = ".jaxsph.lock"
 
 
 @dataclasses.dataclass
@@ -32,6 +47,172 @@ class RunResult:
     snapshots: list
 
 
+
+
+def _jsonable(value):
+    """Parameters for JSON: tuples as lists, inf and nan as strings."""
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (bool, str, type(None))):
+        return value
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    try:
+        val = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    return val if math.isfinite(val) else str(val)
+
+
+def _text(value) -> str:
+    return value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class OutputDir:
+    """A snapshot directory owned by one run: lock, series check, manifest.
+
+    `acquire` creates the directory, takes the lock file (`LOCK`: ``pid host``
+    made with O_EXCL; a lock whose process is gone on this host is stale and
+    taken over), refuses a directory that holds another run's series (snapshot
+    files or a `MANIFEST`) unless ``overwrite``, which removes them first, and
+    removes stale temporary files of interrupted atomic writes. `release`
+    removes the lock. Refusals raise `InputError` (exit 2 in the CLI).
+    """
+
+    def __init__(self, outdir, overwrite: bool = False):
+        self.dir = Path(outdir)
+        self.overwrite = overwrite
+        self.lock = self.dir / LOCK
+        self.manifest = self.dir / MANIFEST
+        self.held = False
+
+    def acquire(self) -> "OutputDir":
+        """Create the directory, take the lock, check and clean it; return self."""
+        if self.dir.exists() and not self.dir.is_dir():
+            raise InputError(f"{self.dir}: output directory is a file, not a directory",
+                             field="outdir")
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise InputError(f"{self.dir}: cannot create the output directory: "
+                             f"{err.strerror or err}", field="outdir") from None
+        self._lock()
+        try:
+            self._check_series()
+        except BaseException:
+            self.release()
+            raise
+        return self
+
+    def _lock(self) -> None:
+        me = f"{os.getpid()} {socket.gethostname()}\n"
+        for _ in range(2):
+            try:
+                fd = os.open(self.lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                try:
+                    text = self.lock.read_text(encoding="utf-8", errors="replace").split()
+                except OSError:
+                    text = []
+                pid = int(text[0]) if text and text[0].isdigit() else None
+                host = text[1] if len(text) > 1 else None
+                if pid is not None and host == socket.gethostname() and not _pid_alive(pid):
+                    with contextlib.suppress(OSError):  # stale: its process is gone
+                        self.lock.unlink()
+                    continue
+                who = f"pid {pid} on {host}" if pid is not None else "unknown process"
+                raise InputError(f"{self.dir}: another run ({who}) is writing into this "
+                                 f"directory (lock file {self.lock}); wait for it, or remove "
+                                 "the lock file if that run is gone", field="outdir") from None
+            except OSError as err:
+                raise InputError(f"{self.dir}: cannot create the lock file {self.lock}: "
+                                 f"{err.strerror or err}", field="outdir") from None
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(me)
+            self.held = True
+            return
+        raise InputError(f"{self.dir}: cannot take the lock file {self.lock}", field="outdir")
+
+    def series(self) -> list[Path]:
+        """Return the files of a run's series in the directory: snapshots, manifest."""
+        snaps = sorted(Path(p) for p in glob.glob(os.path.join(glob.escape(str(self.dir)),
+                                                               "snapshot_[0-9]*.hdf5")))
+        return snaps + ([self.manifest] if self.manifest.exists() else [])
+
+    def _stale(self) -> list[Path]:
+        pat = os.path.join(glob.escape(str(self.dir)), "")
+        return [Path(p) for q in (".snapshot_*.tmp", "snapshot_*.hdf5.tmp", f".{MANIFEST}.*.tmp",
+                                  f"{MANIFEST}.tmp")
+                for p in glob.glob(pat + q)]
+
+    def _check_series(self) -> None:
+        old = self.series()
+        if old and not self.overwrite:
+            what = f"{len([p for p in old if p != self.manifest])} snapshot(s)"
+            if self.manifest in old:
+                try:
+                    import h5py
+
+                    with h5py.File(self.manifest, "r") as f:
+                        eng, cmd = (_text(f.attrs.get(k, "?")) for k in ("Engine", "Command"))
+                    what += f" of a {eng} run: {cmd}"
+                except Exception:  # noqa: BLE001 - an unreadable manifest is still a series
+                    what += " and a manifest"
+            raise InputError(f"{self.dir}: holds another run's series ({what}); give "
+                             "--overwrite to replace it, or another directory",
+                             field="outdir")
+        for p in old + self._stale():  # --overwrite: the old series; always: stale temporaries
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+
+    def write_manifest(self, info: dict) -> None:
+        """Write `MANIFEST` (atomically) from ``info``: root attributes, ``/Parameters``.
+
+        An HDF5 file, as the snapshots (``h5dump -A manifest.hdf5`` shows it): the
+        root's attributes ``Command Engine Version Status TimeStart TimeEnd Steps
+        Snapshots Started`` (``TimeFinal NumSteps Finished`` once complete),
+        ``Files`` and ``FileTimes`` (the snapshots written so far), ``Info`` (all
+        of it as JSON), and the run parameters as attributes of ``/Parameters``.
+        """
+        import h5py
+
+        from jaxsph.files import atomic_path
+
+        keys = dict(command="Command", engine="Engine", version="Version", status="Status",
+                    t_start="TimeStart", t_end="TimeEnd", steps="Steps", dt="FixedTimeStep",
+                    snapshots="Snapshots", started="Started", t_final="TimeFinal",
+                    n_steps="NumSteps", finished="Finished", threads="Threads", mode="Mode")
+        with atomic_path(self.manifest) as tmp, h5py.File(tmp, "w") as f:
+            for key, name in keys.items():
+                val = info.get(key)
+                if val is not None:
+                    f.attrs[name] = val
+            f.attrs["Files"] = [e["name"] for e in info.get("files", [])] or [""]
+            f.attrs["FileTimes"] = np.array([e["t"] for e in info.get("files", [])], float)
+            f.attrs["NumFiles"] = len(info.get("files", []))
+            f.attrs["Info"] = json.dumps(_jsonable(info))
+            g = f.create_group("Parameters")
+            for k, v in info.get("parameters", {}).items():
+                g.attrs[k] = np.asarray(v) if not isinstance(v, str) else v
+
+    def release(self) -> None:
+        """Remove the lock file if this object holds it."""
+        if self.held:
+            with contextlib.suppress(OSError):
+                self.lock.unlink()
+            self.held = False
 
 
 def _output_marks(t0, t_end, steps, snapshots):
@@ -138,7 +319,7 @@ class _CStepper:
 
 def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads=1,
         mode="symmetric", snapshots=2, outdir=None, units=None, progress=True,
-        desc="run") -> RunResult:
+        desc="run", overwrite=False, command=None) -> RunResult:
     """Initialise and run a state to ``t_end`` or for ``steps`` steps.
 
     Parameters
@@ -169,43 +350,69 @@ def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads
         Show a progress bar.
     desc : str
         Progress bar label.
+    overwrite : bool
+        Replace another run's series in ``outdir`` (removing it first) instead of
+        refusing (`OutputDir`).
+    command : str, optional
+        The command line recorded in the manifest (default: ``sys.argv``).
 
     Returns
     -------
     RunResult
     """
-    from jaxsph import io
-
     if (t_end is None) == (steps is None):
         raise ValueError("give exactly one of t_end and steps")
-    if dt is not None and not dt > 0:
-        raise ValueError(f"dt is {dt}, must be > 0")
-    if steps is not None and steps < 0:
-        raise ValueError(f"steps is {steps}, must be >= 0")
+    if engine not in ("jax", "c"):
+        raise ValueError(f"engine is {engine!r}, must be 'jax' or 'c'")
+    # Everything the run is given, checked as a whole before anything is computed.
+    t_start = float(np.asarray(state.t)) if checks.is_concrete(state.t) else None
+    checks.check_run_options(t0=t_start, t_end=t_end, steps=steps, dt=dt, snapshots=snapshots,
+                             threads=threads)
     if snapshots > 0 and outdir is None:
         raise ValueError("snapshots need an output directory")
     params = params.check()
+    out = OutputDir(outdir, overwrite).acquire() if outdir is not None and snapshots > 0 else None
+    try:
+        return _run(state, params, out, engine=engine, t_end=t_end, steps=steps, dt=dt,
+                    threads=threads, mode=mode, snapshots=snapshots, units=units,
+                    progress=progress, desc=desc, command=command)
+    finally:
+        if out is not None:
+            out.release()
+
+
+def _run(state, params, out, *, engine, t_end, steps, dt, threads, mode, snapshots, units,
+         progress, desc, command) -> RunResult:
+    from jaxsph import __version__, io
+
     wall0 = time.perf_counter()
-    if engine == "jax":
-        stepper = _JaxStepper(state, params)
-    elif engine == "c":
-        stepper = _CStepper(state, params, threads, mode)
-    else:
-        raise ValueError(f"engine is {engine!r}, must be 'jax' or 'c'")
+    stepper = _JaxStepper(state, params) if engine == "jax" else _CStepper(
+        state, params, threads, mode)
     code = "jaxsph" if engine == "jax" else "refsph"
     t0 = stepper.t
     if t_end is not None and not t_end >= t0:
-        raise ValueError(f"t_end is {t_end}, before the start time {t0}")
+        stepper.close()
+        raise InputError(f"t_end is {checks.fmt(t_end)}, before the start time "
+                         f"{checks.fmt(t0)}", field="t_end")
     start = diagnostics.totals(stepper.fields())
     marks = _output_marks(t0, t_end, steps, snapshots)
     written = []
-    if outdir is not None and marks:
-        Path(outdir).mkdir(parents=True, exist_ok=True)
+    manifest = dict(
+        command=command if command is not None else " ".join([os.path.basename(sys.argv[0])]
+                                                               + sys.argv[1:]),
+        engine=code, version=__version__, parameters=dataclasses.asdict(params),
+        threads=threads if engine == "c" else None, mode=mode if engine == "c" else None,
+        t_start=t0, t_end=t_end, steps=steps, dt=dt, snapshots=snapshots,
+        started=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        status="running", files=[])
+    if out is not None:
+        out.write_manifest(manifest)
 
     def write(index):
-        path = io.snapshot_path(outdir, index)
+        path = io.snapshot_path(out.dir, index)
         io.write_snapshot(path, stepper.final_state(), params, units=units, code=code)
         written.append(path)
+        manifest["files"].append(dict(name=os.path.basename(path), t=stepper.t))
 
     bar = _Progress(progress, (t_end - t0) if t_end is not None else steps,
                     "t" if t_end is not None else "step", desc)
@@ -233,6 +440,17 @@ def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads
         end = diagnostics.totals(stepper.fields())
         final = stepper.final_state()
         t = stepper.t
+        if out is not None:
+            manifest.update(status="complete", t_final=t, n_steps=n_steps,
+                            finished=datetime.datetime.now(datetime.timezone.utc)
+                            .isoformat(timespec="seconds"))
+            out.write_manifest(manifest)
+    except BaseException:
+        if out is not None:
+            manifest.update(status="failed")
+            with contextlib.suppress(Exception):
+                out.write_manifest(manifest)
+        raise
     finally:
         bar.close()
         stepper.close()

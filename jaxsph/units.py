@@ -107,10 +107,17 @@ class UnitSystem:
         """
         vals = []
         for name in HDF5_UNIT_NAMES:
-            if name not in attrs:
+            try:  # h5py raises RuntimeError (or worse) on damaged metadata
+                present = name in attrs
+                value = attrs[name] if present else None
+            except (OSError, RuntimeError, KeyError, TypeError, ValueError,
+                    AttributeError) as err:
+                text = " ".join(str(err).split()) or type(err).__name__
+                raise ValueError(f"{where}: cannot read attribute {name!r}: {text}") from None
+            if not present:
                 raise ValueError(f"{where}: attribute {name!r} is missing")
-            arr = np.asarray(attrs[name])
-            if arr.size != 1 or not np.issubdtype(arr.dtype, np.number):
+            arr = np.asarray(value)
+            if arr.size != 1 or arr.dtype.kind not in "iuf":
                 raise ValueError(f"{where}: attribute {name!r} is {arr.tolist()!r}, "
                                  "must be one number")
             vals.append(float(arr.reshape(-1)[0]))

@@ -64,6 +64,20 @@ elseif(REFSPH_SANITIZE STREQUAL "address")
   set_source_files_properties(src/naive.c PROPERTIES COMPILE_OPTIONS "-O3")
 endif()
 
+# build_id.c: the SHA-256 of the engine's sources (refsph_build_id()), regenerated
+# whenever one of them changes; the Python binding compares it with its own hash.
+file(GLOB REFSPH_ID_INPUTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.c
+     ${CMAKE_CURRENT_SOURCE_DIR}/src/*.h ${CMAKE_CURRENT_SOURCE_DIR}/include/*.h)
+set(REFSPH_ID_FILE ${CMAKE_CURRENT_BINARY_DIR}/build_id.c)
+set(REFSPH_ID_TXT ${CMAKE_CURRENT_BINARY_DIR}/refsph_build_id.txt)
+add_custom_command(OUTPUT ${REFSPH_ID_FILE} ${REFSPH_ID_TXT}
+  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_CURRENT_SOURCE_DIR} -DOUT=${REFSPH_ID_FILE}
+          -DOUT_TXT=${REFSPH_ID_TXT}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/refsph_id.cmake
+  DEPENDS ${REFSPH_ID_INPUTS} ${CMAKE_CURRENT_SOURCE_DIR}/cmake/refsph_id.cmake
+  COMMENT "refsph build id")
+list(APPEND REFSPH_SOURCES ${REFSPH_ID_FILE})
+
 add_library(refsph_obj OBJECT ${REFSPH_SOURCES})
 set_target_properties(refsph_obj PROPERTIES POSITION_INDEPENDENT_CODE ON C_EXTENSIONS OFF)
 target_compile_options(refsph_obj PRIVATE ${REFSPH_C_FLAGS} ${REFSPH_OPT_FLAGS}
@@ -86,14 +100,17 @@ endforeach()
 
 if(DEFINED SKBUILD)
   install(TARGETS refsph_lib LIBRARY DESTINATION jaxsph/lib)
+  # The id the library was built with, for the binding of an installed wheel.
+  install(FILES ${REFSPH_ID_TXT} DESTINATION jaxsph/lib)
 endif()
 
 if(REFSPH_BUILD_TESTS)
   enable_testing()
   # Each test is a main() program linked against the static library; tests may
-  # include the engine's private headers (src/).
+  # include the engine's private headers (src/), except naive_physics, the independent
+  # transcription of the equations, which uses the public API only.
   set(REFSPH_TESTS test_threadpool test_queue test_scheduler test_iact test_cell
-      test_determinism test_badinput test_conservation)
+      test_determinism test_badinput test_conservation naive_physics)
   foreach(t IN LISTS REFSPH_TESTS)
     add_executable(${t} tests/${t}.c tests/test_util.c)
     target_compile_options(${t} PRIVATE ${REFSPH_C_FLAGS} ${REFSPH_OPT_FLAGS}

@@ -127,3 +127,85 @@ def stirred(dim: int, kernel: str = "cubic_spline", seed: int = 0):
 def rng():
     """A seeded numpy generator."""
     return np.random.default_rng(12345)
+
+
+# ------------------------------------------------------------------ the C library under test
+#: The session's own build of reference_c (tests/test_engine_c.py builds the same directory).
+REPO = __import__("pathlib").Path(__file__).resolve().parent.parent
+C_BUILD = REPO / "build" / "pytest-c"
+#: Skip reasons that mean "the C library, the refsph program or HDF5 is missing": under
+#: CI=true such a skip is a failure (pytest_runtest_makereport below).
+_NEEDS_C = ("C engine", "librefsph", "refsph", "HDF5", "hdf5", "build id")
+
+
+def _build_c_library() -> None:
+    """Build reference_c into `C_BUILD` (under a file lock) and point the binding at it.
+
+    Runs once per session in the controlling process (xdist workers inherit the
+    environment): ``JAXSPH_REFSPH_LIB`` is set to the exact file, ``JAXSPH_REFSPH_BIN``
+    to the ``refsph`` program beside it (when HDF5 was found), and
+    ``JAXSPH_REFSPH_BUILD_ID`` to the hash of this checkout's sources, so that a
+    library built from anything else is refused. An installed wheel
+    (``jaxsph/lib/librefsph.so``, ``pip install .``) is used as it is, checked
+    against this checkout's sources. Variables already set are left alone.
+    """
+    import fcntl
+    import shutil
+    import subprocess
+
+    import jaxsph
+    from jaxsph import engine_c
+
+    os.environ.setdefault("JAXSPH_REFSPH_BUILD_ID", engine_c.source_build_id(REPO / "reference_c"))
+    if os.environ.get("JAXSPH_REFSPH_LIB"):
+        return
+    wheel = __import__("pathlib").Path(jaxsph.__file__).resolve().parent / "lib" / "librefsph.so"
+    if wheel.is_file():
+        os.environ["JAXSPH_REFSPH_LIB"] = str(wheel)
+        return
+    cmake = shutil.which("cmake")
+    if cmake is None:
+        return  # the tests that need the library skip (fail under CI=true)
+    C_BUILD.parent.mkdir(parents=True, exist_ok=True)
+    with open(C_BUILD.parent / "pytest-c.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        for cmd in ([cmake, "-S", str(REPO / "reference_c"), "-B", str(C_BUILD),
+                     "-DCMAKE_BUILD_TYPE=Release"], [cmake, "--build", str(C_BUILD), "-j2"]):
+            if (cmd[1] == "-S" and (C_BUILD / "CMakeCache.txt").is_file()):
+                continue
+            res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+            if res.returncode != 0:
+                print(f"conftest: {' '.join(cmd)} failed:\n{res.stdout[-2000:]}"
+                      f"\n{res.stderr[-2000:]}")
+                return
+    lib = C_BUILD / "librefsph.so"
+    if lib.is_file():
+        os.environ["JAXSPH_REFSPH_LIB"] = str(lib)
+    exe = C_BUILD / "refsph"
+    if exe.is_file():
+        os.environ.setdefault("JAXSPH_REFSPH_BIN", str(exe))
+
+
+def pytest_configure(config):
+    """Build the C library once per session, in the controller (not in xdist workers)."""
+    if not hasattr(config, "workerinput"):
+        _build_c_library()
+
+
+def pytest_report_header(config):
+    """Say which C library the session tests."""
+    return (f"refsph: JAXSPH_REFSPH_LIB={os.environ.get('JAXSPH_REFSPH_LIB', '(unset)')}, "
+            f"build id {os.environ.get('JAXSPH_REFSPH_BUILD_ID', '?')[:16]}")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Under CI=true, a test skipped for want of the C library, refsph or HDF5 fails."""
+    outcome = yield
+    rep = outcome.get_result()
+    if os.environ.get("CI", "").lower() != "true" or not rep.skipped:
+        return
+    reason = rep.longrepr[2] if isinstance(rep.longrepr, tuple) else str(rep.longrepr)
+    if any(word in reason for word in _NEEDS_C) and not hasattr(rep, "wasxfail"):
+        rep.outcome = "failed"
+        rep.longrepr = f"CI=true: a test that needs the C engine was skipped: {reason}"

@@ -21,6 +21,11 @@ from jaxsph.oracle.state import State
 
 REPO = Path(__file__).resolve().parent.parent
 LOCKSTEP_STEPS = 5  # lockstep cross-checks of at least 5 steps on all six cases
+#: Noise floor of the lockstep cross-checks: every field agrees to round-off today, so
+#: a 1e-10 bug stands >= 100x above the noise. Worst over 5 steps, measured 2026-12-18
+#: (printed with `-s`): sod_1d 3.8e-14, sod_2d 1.8e-14, sedov_1d 3.0e-14, sedov_2d
+#: 5.4e-15, sod_3d 1.7e-14, sedov_3d 1.2e-14 (all a_hydro).
+ROUNDOFF = 1e-12
 
 pytestmark = pytest.mark.skipif(not engine_c.available(), reason="C engine library not built")
 
@@ -35,6 +40,10 @@ def test_lockstep_case(case):
     assert len(rep.steps) == LOCKSTEP_STEPS
     worst = max(d.max_rel for r in rep.steps for d in r.diffs.values())
     assert worst <= RTOL_LOCKSTEP
+    field = max(((d.max_rel, name) for r in rep.steps for name, d in r.diffs.items()))[1]
+    print(f"{case}: worst difference over {LOCKSTEP_STEPS} steps {worst:.2e} ({field})")
+    # Round-off today (see ROUNDOFF): a 1e-10 bug stands >= 100x above the noise.
+    assert worst <= ROUNDOFF, f"{case}: {field} differs by {worst:.3g}, above {ROUNDOFF:.0e}"
 
 
 def test_lockstep_3d_ci_cases_short():
@@ -43,6 +52,9 @@ def test_lockstep_3d_ci_cases_short():
         state, params, _ = cases.build_ics(case)
         rep = crosscheck.run(state, params, steps=LOCKSTEP_STEPS, threads=2, progress=False)
         assert rep.passed, rep.summary()
+        worst, field = max((d.max_rel, name) for r in rep.steps for name, d in r.diffs.items())
+        print(f"{case}: worst difference over {LOCKSTEP_STEPS} steps {worst:.2e} ({field})")
+        assert worst <= ROUNDOFF, f"{case}: {field} differs by {worst:.3g}, above {ROUNDOFF:.0e}"
 
 
 def _random_ics(tmp_path, n=8, seed=3):
@@ -146,7 +158,9 @@ _CI_MUTANTS = ("viscosity_sign", "periodic_pair_skipped")
     for m in MUTATIONS])
 def test_deliberate_bug_is_caught(tmp_path, name, relpath, old, new, phase, fields):
     lib = _build_mutant(tmp_path, name, relpath, old, new)
-    env = dict(os.environ, JAXSPH_REFSPH_LIB=str(lib))
+    # The mutant's own build id is the one to accept (the binding refuses any other).
+    env = dict(os.environ, JAXSPH_REFSPH_LIB=str(lib),
+               JAXSPH_REFSPH_BUILD_ID=engine_c.source_build_id(tmp_path / "reference_c"))
     report = tmp_path / "report.json"
     r = _cli(["crosscheck", "sod_1d", "--steps", "3", "--quiet", "--report", str(report)],
              env=env)

@@ -40,11 +40,16 @@ def _run_build(cmd):
 @pytest.fixture(scope="module")
 def built():
     """Configure and build reference_c; point the binding at the new library."""
+    import fcntl
+
     cmake = shutil.which("cmake")
     assert cmake is not None, "cmake is required to build the C engine (apt-get install cmake)"
-    _run_build([cmake, "-S", str(REPO / "reference_c"), "-B", str(BUILD),
-                "-DCMAKE_BUILD_TYPE=Release"])
-    _run_build([cmake, "--build", str(BUILD), "-j2"])
+    BUILD.parent.mkdir(parents=True, exist_ok=True)
+    with open(BUILD.parent / "pytest-c.lock", "w") as lock:  # the lock of conftest.py
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        _run_build([cmake, "-S", str(REPO / "reference_c"), "-B", str(BUILD),
+                    "-DCMAKE_BUILD_TYPE=Release"])
+        _run_build([cmake, "--build", str(BUILD), "-j2"])
     lib = BUILD / "librefsph.so"
     assert lib.is_file()
     old = os.environ.get("JAXSPH_REFSPH_LIB")
@@ -89,6 +94,38 @@ def test_library_found(built):
     assert engine_c.find_library() == built / "librefsph.so"
     names = engine_c.task_type_names()
     assert None not in names and {"self", "pair", "ghost", "gather"} <= set(names)
+
+
+def test_library_is_the_one_built_from_this_tree(built):
+    """The binding reports the exact file it loaded, built from this checkout's sources."""
+    assert engine_c.library_path() == (built / "librefsph.so").resolve()
+    want = engine_c.source_build_id(REPO / "reference_c")
+    assert engine_c.build_id() == want == engine_c.expected_build_id()
+    assert engine_c.library_build_id(built / "librefsph.so") == want
+    assert (built / "refsph_build_id.txt").read_text().strip() == want
+
+
+def test_mismatching_library_is_refused(built, monkeypatch):
+    monkeypatch.setenv("JAXSPH_REFSPH_BUILD_ID", "0" * 64)
+    monkeypatch.setattr(engine_c, "_LIB", None)
+    with pytest.raises(engine_c.LibraryMismatch, match="built from other sources"):
+        engine_c._lib()
+    # Without an exact path, a stale build is not picked: the search names what it found.
+    monkeypatch.delenv("JAXSPH_REFSPH_LIB")
+    monkeypatch.setattr(engine_c, "_candidates", lambda: [built / "librefsph.so"])
+    with pytest.raises(engine_c.LibraryMismatch, match="no librefsph.so built from this"):
+        engine_c.find_library()
+
+
+def test_source_build_id_tracks_every_source(built, tmp_path):
+    src = tmp_path / "reference_c"
+    shutil.copytree(REPO / "reference_c" / "src", src / "src")
+    shutil.copytree(REPO / "reference_c" / "include", src / "include")
+    before = engine_c.source_build_id(src)
+    assert before == engine_c.source_build_id(REPO / "reference_c")
+    with open(src / "src" / "iact.h", "a") as f:
+        f.write("\n")
+    assert engine_c.source_build_id(src) != before
 
 
 def test_missing_library_is_explained(built, monkeypatch):

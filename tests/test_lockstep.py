@@ -31,13 +31,30 @@ def worst_difference(a, b):
     return float(d.max()), (k // (d.size // d.shape[0]) if d.ndim else 0)
 
 
+#: The noise floor: today every field agrees to round-off, far below this, so a bug of
+#: 1e-10 (the lockstep tolerance) stands at least 100x above the noise. Measured
+#: 2026-12-18 (each test prints its worst per field with `-s`): at most 6.3e-15
+#: (balsara, 2D initialise), 5.7e-15 after one step (3D); x, m, id agree exactly.
+ROUNDOFF = 1e-12
+#: Fields allowed above `ROUNDOFF`, with the reason (none today).
+ROUNDOFF_EXCEPTIONS: dict[str, float] = {}
+
+
 def assert_agree(c_fields, oracle, what):
+    """Assert every field agrees to 1e-10 and to the noise floor; return the worst of each."""
     ids = np.asarray(oracle.id)
-    for name in PARTICLE_FIELDS:
-        worst, i = worst_difference(c_fields[name], getattr(oracle, name))
-        assert worst <= RTOL_LOCKSTEP, f"{what}: {name} differs by {worst:.3g} at particle {ids[i]}"
-    worst, _ = worst_difference(c_fields["dt"], oracle.dt)
-    assert worst <= RTOL_LOCKSTEP, f"{what}: dt differs by {worst:.3g}"
+    worst_by_field, where = {}, {}
+    for name in (*PARTICLE_FIELDS, "dt"):
+        ref = oracle.dt if name == "dt" else getattr(oracle, name)
+        worst_by_field[name], i = worst_difference(c_fields[name], ref)
+        where[name] = ids[i] if name != "dt" else -1
+    print(f"{what}: " + ", ".join(f"{k} {v:.1e}" for k, v in worst_by_field.items()))
+    for name, worst in worst_by_field.items():
+        assert worst <= RTOL_LOCKSTEP, f"{what}: {name} differs by {worst:.3g} at {where[name]}"
+        floor = ROUNDOFF_EXCEPTIONS.get(name, ROUNDOFF)
+        assert worst <= floor, (f"{what}: {name} differs by {worst:.3g} at particle "
+                                f"{where[name]}, above the round-off floor {floor:.0e}")
+    return worst_by_field
 
 
 #: Every dimension with the cubic spline; Wendland C2 in 3D (where its support and
@@ -57,7 +74,7 @@ def test_lockstep_one_step(dim, kernel):
     for mode in ("symmetric", "deterministic"):
         with engine_c.Engine(state, params, threads=2, mode=mode) as eng:
             eng.initialise()
-            assert_agree(eng.fields(), s0, f"initialise, {mode}")
+            assert_agree(eng.fields(), s0, f"dim={dim} {kernel} initialise, {mode}")
         with engine_c.Engine.from_state(s0, params, threads=2, mode=mode) as eng:
             eng.step(dt)
-            assert_agree(eng.fields(), s1, f"one step, {mode}")
+            assert_agree(eng.fields(), s1, f"dim={dim} {kernel} one step, {mode}")

@@ -51,3 +51,15 @@ def test_every_case_has_thresholds():
         for engine in ("jax", "c"):
             t = load_thresholds(case, engine=engine)
             assert t and all(math.isfinite(v) for v in t.values()), case
+
+
+def test_calibration_tables_are_not_thresholds():
+    """[case.measured] / [case.margin] never leak into the thresholds (load_thresholds)."""
+    from jaxsph.validate.gates import CALIBRATION_TABLES, load_calibration
+
+    for case in ("sod_1d", "sedov_3d"):
+        for size in ("ci", "full"):
+            t = load_thresholds(case, size=size)
+            assert not set(CALIBRATION_TABLES) & set(t)
+    assert load_calibration("sod_1d")["l1_rho"] == (3.7688e-3, 1.3)
+    assert set(load_calibration("sod_1d", "full")) == {"l1_rho", "l1_pressure", "l1_v"}

@@ -41,49 +41,108 @@ def _open(path):
         raise _fail(path, "is a directory, not an HDF5 file")
     try:
         f = h5py.File(spath, "r")
-    except OSError as err:
+    except _LIBRARY_ERRORS as err:
         raise _fail(path, f"not a readable HDF5 file (truncated or another format): "
-                          f"{_oneline(err)}") from None
+                          f"{_describe(err)}") from None
     try:
         yield f
+    except InputError:
+        raise
+    except _LIBRARY_ERRORS as err:  # a backstop: every access below is guarded by name
+        raise _fail(path, f"cannot read the file: {_describe(err)}") from None
     finally:
         with contextlib.suppress(Exception):
             f.close()
+
+
+#: What h5py and numpy raise on damaged or unexpected files: h5py 3.16 raises
+#: ``RuntimeError`` on corrupted metadata and link loops, ``ValueError`` on types it
+#: cannot map, ``TypeError``/``AttributeError`` on objects of the wrong kind.
+_LIBRARY_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, AttributeError,
+                   IndexError, OverflowError, MemoryError, SystemError)
 
 
 def _oneline(err) -> str:
     return " ".join(str(err).split())
 
 
+def _describe(err) -> str:
+    text = _oneline(err)
+    if isinstance(err, MemoryError):
+        return f"out of memory{': ' + text if text else ''}"
+    return text or type(err).__name__
+
+
+@contextlib.contextmanager
+def _guard(path, where: str, what: str = "cannot read"):
+    """Turn every library failure inside the block into `ICError` naming ``where``."""
+    try:
+        yield
+    except InputError:
+        raise
+    except _LIBRARY_ERRORS as err:
+        raise _fail(path, f"{what} {where}: {_describe(err)}") from None
+
+
+def _real_scalar(path, where: str, value, field: str | None = None) -> float:
+    """Return one real number (an int or float attribute, not a bool, string or complex)."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iuf" or arr.size != 1:
+        raise _fail(path, f"{where} is {_show(arr)}, must be one real number", field=field)
+    val = float(arr.reshape(-1)[0])
+    if not np.isfinite(val):
+        raise _fail(path, f"{where} is {val}, must be one finite number", field=field)
+    return val
+
+
+def _show(arr) -> str:
+    """Return a short repr of an attribute value for a message."""
+    try:
+        text = repr(arr.tolist()) if arr.dtype.kind != "V" else f"a compound of {arr.dtype}"
+    except Exception:  # noqa: BLE001 - a value that cannot even be shown
+        text = f"a value of type {arr.dtype}"
+    if arr.dtype.kind == "O" and arr.size == 0:
+        text = "empty"
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 def _attr(path, group, name: str, required: bool = True, default=None):
     where = f"/{group.name.strip('/')}"
-    try:
+    with _guard(path, f"{where} attribute {name}"):
         if name not in group.attrs:
             if required:
                 raise _fail(path, f"{where} attribute {name} is missing")
             return default
-        return group.attrs[name]
-    except OSError as err:
-        raise _fail(path, f"cannot read {where} attribute {name}: {_oneline(err)}") from None
+        value = group.attrs[name]
+    import h5py
+
+    if isinstance(value, h5py.Empty):
+        raise _fail(path, f"{where} attribute {name} is empty (no value)")
+    return value
 
 
 def _group(path, f, name: str, required: bool = True):
-    try:
+    import h5py
+
+    with _guard(path, f"group /{name}"):
         if name not in f:
             if required:
                 raise _fail(path, f"group /{name} is missing")
             return None
-        return f[name]
-    except (OSError, KeyError) as err:
-        raise _fail(path, f"cannot read group /{name}: {_oneline(err)}") from None
+        obj = f[name]
+    if not isinstance(obj, h5py.Group):
+        kind = "a dataset" if isinstance(obj, h5py.Dataset) else "not a group (a named datatype?)"
+        raise _fail(path, f"/{name} is {kind}, must be a group")
+    return obj
 
 
 def _ints(path, where: str, value) -> np.ndarray:
     arr = np.atleast_1d(np.asarray(value))
-    if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.number):
-        raise _fail(path, f"{where} is {arr.tolist()!r}, must be a list of integers")
-    if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
-        raise _fail(path, f"{where} is {arr.tolist()!r}, must be integers")
+    if arr.ndim != 1 or arr.dtype.kind not in "iuf":
+        raise _fail(path, f"{where} is {_show(arr)}, must be a list of integers")
+    if (not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr))
+            or not np.all(np.abs(arr) < 2.0**63)):
+        raise _fail(path, f"{where} is {_show(arr)}, must be integers")
     return arr.astype(np.int64)
 
 
@@ -102,22 +161,23 @@ def _read_header(path, f) -> dict:
             raise _fail(path, f"/Header attribute Dimension is {d.tolist()}, must be 1, 2 or 3",
                         field="dim")
         dim = int(d[0])
-    time = _attr(path, hdr, "Time", required=False, default=0.0)
-    time = np.atleast_1d(np.asarray(time, dtype=np.float64))
-    if time.size != 1 or not np.isfinite(time[0]):
-        raise _fail(path, f"/Header attribute Time is {time.tolist()}, must be one finite number")
+    time = _real_scalar(path, "/Header attribute Time",
+                        _attr(path, hdr, "Time", required=False, default=0.0), field="t")
     code = _attr(path, hdr, "Code", required=False, default="")
     if isinstance(code, bytes):
         code = code.decode("utf-8", "replace")
-    return dict(box=box, dim=dim, n=n, time=float(time[0]), code=str(code),
+    elif isinstance(code, np.ndarray):
+        code = " ".join(str(c) for c in code.reshape(-1)[:4])
+    return dict(box=box, dim=dim, n=n, time=time, code=str(code),
                 units=_read_units(path, f), header=hdr)
 
 
 def _header_box(path, hdr) -> np.ndarray:
     """Return ``BoxSize`` as 3 sides (a scalar is a cube), checked finite and > 0."""
     box = np.atleast_1d(np.asarray(_attr(path, hdr, "BoxSize")))
-    if box.shape not in ((1,), (3,)) or not np.issubdtype(box.dtype, np.number):
-        raise _fail(path, f"/Header attribute BoxSize is {box.tolist()!r}, must be 1 or 3 numbers")
+    if box.shape not in ((1,), (3,)) or box.dtype.kind not in "iuf":
+        raise _fail(path, f"/Header attribute BoxSize is {_show(box)}, must be 1 or 3 numbers",
+                    field="box")
     box = np.broadcast_to(box.astype(np.float64), (3,)).copy()
     if not np.all(np.isfinite(box)) or np.any(box <= 0):
         raise _fail(path, f"/Header attribute BoxSize is {box.tolist()}, must be finite and > 0",
@@ -137,9 +197,16 @@ def _header_gas_count(path, hdr) -> int:
     if high.size != total.size:
         raise _fail(path, f"/Header attribute NumPart_Total_HighWord has {high.size} entries, "
                           f"NumPart_Total has {total.size}")
-    counts = total + (high << 32)
-    if np.any(counts < 0):
-        raise _fail(path, f"/Header attribute NumPart_Total is {counts.tolist()}, must be >= 0")
+    if np.any(total < 0) or np.any(total >= 2**63):
+        raise _fail(path, f"/Header attribute NumPart_Total is {total.tolist()}, "
+                          "must be >= 0")
+    if np.any(high < 0) or np.any(high >= 2**31) or np.any(high * (total >= 2**32)):
+        raise _fail(path, f"/Header attribute NumPart_Total_HighWord is {high.tolist()}, must be "
+                          "in [0, 2^31) (the high 32 bits of a count; NumPart_Total then holds "
+                          "the low 32 bits)")
+    # Python ints: (high << 32) + total cannot wrap.
+    counts = np.array([(int(hw) << 32) + int(lw) for lw, hw in zip(total, high, strict=True)],
+                      dtype=np.int64)
     other = np.flatnonzero(counts[1:])
     if other.size:
         k = int(other[0]) + 1
@@ -172,23 +239,29 @@ def _read_units(path, f) -> UnitSystem:
         return UnitSystem.from_hdf5_attrs(units_group.attrs)
     except ValueError as err:
         raise _fail(path, str(err)) from None
+    except _LIBRARY_ERRORS as err:
+        raise _fail(path, f"cannot read /Units: {_describe(err)}") from None
 
 
 def _dataset(path, gas, names: tuple[str, ...], n: int, cols: int | None, kind: str,
              required: bool = True):
     """Read the first present of ``names`` from ``/PartType0`` as a checked array."""
-    name = next((nm for nm in names if nm in gas), None)
+    import h5py
+
+    with _guard(path, " or ".join(f"/PartType0/{nm}" for nm in names)):
+        name = next((nm for nm in names if nm in gas), None)
     if name is None:
         if required:
             alts = " or ".join(f"/PartType0/{nm}" for nm in names)
             raise _fail(path, f"dataset {alts} is missing", field=None)
         return None, None
     where = f"/PartType0/{name}"
-    try:
+    with _guard(path, where):
         ds = gas[name]
+        if not isinstance(ds, h5py.Dataset):
+            kind = "a group" if isinstance(ds, h5py.Group) else "a named datatype"
+            raise _fail(path, f"{where} is {kind}, must be a dataset")
         shape, dtype = ds.shape, ds.dtype
-    except (OSError, KeyError, TypeError) as err:
-        raise _fail(path, f"cannot read {where}: {_oneline(err)}") from None
     want = (n,) if cols is None else (n, cols)
     if shape != want:
         wtxt = "(N,)" if cols is None else f"(N, {cols})"
@@ -198,10 +271,9 @@ def _dataset(path, gas, names: tuple[str, ...], n: int, cols: int | None, kind: 
         raise _fail(path, f"{where} has dtype {dtype}, must be floating point")
     if kind == "i" and dtype.kind not in "iu":
         raise _fail(path, f"{where} has dtype {dtype}, must be an integer type")
-    try:
+    _check_storage(path, where, ds, n, cols, dtype)
+    with _guard(path, f"{where} (truncated file?)"):
         data = ds[()]
-    except (OSError, ValueError, TypeError) as err:
-        raise _fail(path, f"cannot read {where} (truncated file?): {_oneline(err)}") from None
     if kind == "f":
         data = np.asarray(data, dtype=np.float64)
     else:
@@ -212,12 +284,53 @@ def _dataset(path, gas, names: tuple[str, ...], n: int, cols: int | None, kind: 
     return data, where
 
 
+def _available_memory() -> int:
+    """Bytes of memory this process may still use (MemAvailable; physical memory else)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (OSError, ValueError, AttributeError):
+        return 2**63 - 1
+
+
+#: float64 values per particle that reading initial conditions holds (x, v: 3 each;
+#: m, h, u, id), twice (the file's values and their float64 copies).
+_IC_BYTES_PER_PARTICLE = 2 * 8 * 10
+
+
+def _check_claimed_n(path, n: int) -> None:
+    """Refuse a claimed N whose arrays cannot fit in the memory available, before reading."""
+    need, have = n * _IC_BYTES_PER_PARTICLE, _available_memory()
+    if need > have:
+        raise _fail(path, f"/Header attribute NumPart_Total[0] claims N = {n} particles, which "
+                          f"need {need / 2**30:.3g} GiB to read; only {have / 2**30:.3g} GiB "
+                          "of memory is available", field="x")
+
+
+def _check_storage(path, where: str, ds, n: int, cols, dtype) -> None:
+    """Refuse a dataset whose claimed size the file does not store (never-written chunks)."""
+    need = n * (cols or 1) * dtype.itemsize
+    with _guard(path, where):
+        filtered = bool(ds.compression) or bool(ds.id.get_create_plist().get_nfilters())
+        stored = ds.id.get_storage_size()
+    if not filtered and stored < need:
+        raise _fail(path, f"{where} claims {n} particles ({need} bytes) but the file stores only "
+                          f"{stored} bytes of it (never written or truncated)")
+
+
 def _read_ic_arrays(path, f, hdr, kernel: str):
     gas = _group(path, f, GAS_GROUP)
     n = hdr["n"]
     if n == 0:
         raise _fail(path, "no particles (/Header NumPart_Total[0] = 0), need at least one",
                     field="x")
+    _check_claimed_n(path, n)
     arrays, where = {}, {}
     for row in IC_ROWS:
         names = (row.ic_dataset, row.dataset) if row.ic_dataset != row.dataset else (row.dataset,)
@@ -350,8 +463,10 @@ def read_snapshot(path):
 
     with _open(path) as f:
         hdr = _read_header(path, f)
-        parameters = _attrs_dict(_group(path, f, "Parameters", required=False))
-        hydro = _attrs_dict(_group(path, f, "HydroScheme", required=False))
+        with _guard(path, "group /Parameters"):
+            parameters = _attrs_dict(_group(path, f, "Parameters", required=False))
+        with _guard(path, "group /HydroScheme"):
+            hydro = _attrs_dict(_group(path, f, "HydroScheme", required=False))
         kernel = parameters.get("kernel", "cubic_spline")
         gas, a = _read_ic_arrays(path, f, hdr, kernel if kernel in checks.KERNELS
                                  else "cubic_spline")
@@ -366,15 +481,24 @@ def read_snapshot(path):
             else:
                 derived[row.field] = data
         dt = np.atleast_1d(np.asarray(_attr(path, hdr["header"], "TimeStep", required=False,
-                                            default=np.inf), dtype=np.float64))[0]
-        err = np.atleast_1d(np.asarray(_attr(path, hdr["header"], "ErrorCode", required=False,
-                                             default=0)))[0]
+                                            default=np.inf)))
+        if dt.size != 1 or dt.dtype.kind not in "iuf" or np.isnan(dt[0]) or not dt[0] > 0:
+            raise _fail(path, f"/Header attribute TimeStep is {_show(dt)}, must be one number "
+                              "> 0 (inf for none)", field="dt")
+        dt = float(dt[0])
+        err = _ints(path, "/Header attribute ErrorCode",
+                    _attr(path, hdr["header"], "ErrorCode", required=False, default=0))
+        if err.size != 1 or not 0 <= err[0] < 2**31:
+            raise _fail(path, f"/Header attribute ErrorCode is {err.tolist()}, must be one "
+                              "integer in [0, 2^31)", field="error")
+        err = err[0]
     state = State.from_arrays(a["x"], a["v"], a["m"], a["h"], a["u"], id=a["id"], t=hdr["time"],
                               **derived)
     state = state.replace(dt=jnp.asarray(dt, dtype=jnp.float64),
                           error=jnp.asarray(int(err), dtype=jnp.int32))
     meta = _meta(hdr)
-    gamma = hydro.get("Adiabatic index", PARAM_DEFAULTS["gamma"])
+    gamma = _real_scalar(path, "/HydroScheme attribute Adiabatic index",
+                         hydro.get("Adiabatic index", PARAM_DEFAULTS["gamma"]), field="gamma")
     meta.update(params=_params_from(parameters), parameters=parameters, hydro_scheme=hydro,
-                gamma=float(np.asarray(gamma).reshape(-1)[0]), absent=tuple(absent))
+                gamma=gamma, absent=tuple(absent))
     return state, meta

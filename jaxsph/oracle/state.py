@@ -194,26 +194,15 @@ class Params:
         return dataclasses.replace(self, **changes)
 
     def check(self) -> "Params":
-        """Validate the parameters, raising ValueError naming the offending one."""
-        if self.dim not in (1, 2, 3):
-            raise ValueError(f"dim is {self.dim}, must be 1, 2 or 3")
-        if self.kernel not in KERNELS:
-            raise ValueError(f"kernel is {self.kernel!r}, must be one of {', '.join(KERNELS)}")
-        box = np.asarray(self.box, dtype=float)
-        if box.shape != (3,) or not np.all(np.isfinite(box)) or np.any(box <= 0):
-            raise ValueError(f"box is {box.tolist()}, must be 3 finite positive sides")
-        for name, low in (("eta", 0.0), ("gamma", 1.0), ("cfl", 0.0), ("h_tolerance", 0.0),
-                          ("max_volume_change", 1.0), ("dt_max", 0.0)):
-            val = float(getattr(self, name))
-            if not val > low:
-                raise ValueError(f"{name} is {val}, must be > {low}")
-        if not float(self.alpha) >= 0.0:
-            raise ValueError(f"alpha is {float(self.alpha)}, must be >= 0")
-        if not 0.0 <= float(self.h_min) < float(self.h_max):
-            raise ValueError(f"h_min, h_max are {float(self.h_min)}, {float(self.h_max)}: "
-                             "need 0 <= h_min < h_max")
-        if int(self.max_h_iterations) < 1:
-            raise ValueError(f"max_h_iterations is {self.max_h_iterations}, must be >= 1")
+        """Validate the parameters as a whole, raising `InputError` naming the offending one.
+
+        One table of rules, `jaxsph.checks.PARAM_RULES` (types, finiteness, ranges:
+        gamma > 1, eta > 0, integers are integers, ...), shared in words with the C
+        engine's ``engine_check_params``.
+        """
+        from jaxsph import checks
+
+        checks.check_params({f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
         return self
 
     @property

@@ -18,6 +18,8 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 THRESHOLDS_FILE = "thresholds.toml"
+#: Sub-tables of a case that record its calibration, not threshold overrides.
+CALIBRATION_TABLES = ("measured", "margin", "measured_full", "margin_full")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +73,11 @@ def thresholds_path() -> Path:
     )
 
 
+def _load_table() -> dict:
+    with open(thresholds_path(), "rb") as f:
+        return tomllib.load(f)
+
+
 def load_thresholds(case: str, engine: str = "jax", size: str = "ci") -> dict[str, float]:
     """Thresholds of one case, with engine- or size-specific overrides applied.
 
@@ -88,14 +95,58 @@ def load_thresholds(case: str, engine: str = "jax", size: str = "ci") -> dict[st
     dict
         Gate name -> threshold.
     """
-    with open(thresholds_path(), "rb") as f:
-        table = tomllib.load(f)
+    table = _load_table()
     if case not in table:
         raise KeyError(f"no thresholds for case {case!r} in {thresholds_path()}")
     entry = dict(table[case])
     nested = {k: entry.pop(k) for k in list(entry) if isinstance(entry[k], dict)}
+    for k in CALIBRATION_TABLES:
+        nested.pop(k, None)
     out = {k: float(v) for k, v in entry.items()}
     for key in (size, engine, f"{size}_{engine}"):
         if key in nested:
             out.update({k: float(v) for k, v in nested[key].items()})
     return out
+
+
+def load_calibration(case: str, size: str = "ci") -> dict[str, tuple[float, float]]:
+    """Measured value and margin each threshold of ``case`` was calibrated with.
+
+    Parameters
+    ----------
+    case : str
+        Case name.
+    size : {"ci", "full"}
+        ``"ci"`` reads ``[case.measured]`` / ``[case.margin]``; ``"full"`` reads
+        ``[case.measured_full]`` with ``[case.margin_full]``, else ``[case.margin]``.
+
+    Returns
+    -------
+    dict
+        Gate name -> (measured, margin); gates without a recorded measurement are absent.
+    """
+    table = _load_table()
+    if case not in table:
+        raise KeyError(f"no thresholds for case {case!r} in {thresholds_path()}")
+    entry = table[case]
+    suffix = "" if size == "ci" else f"_{size}"
+    measured = entry.get(f"measured{suffix}", {})
+    margin = {**entry.get("margin", {}), **entry.get(f"margin{suffix}", {})}
+    missing = sorted(set(measured) - set(margin))
+    if missing:
+        raise KeyError(f"{case}: no margin for {', '.join(missing)} in {thresholds_path()}")
+    return {k: (float(v), float(margin[k])) for k, v in measured.items()}
+
+
+def within_margin(threshold: float, measured: float, margin: float, op: str = "<=") -> bool:
+    """Whether ``threshold`` is no looser than ``margin`` over ``measured``.
+
+    A ``<=`` gate needs ``measured <= threshold <= measured * margin``, a ``>=`` gate
+    ``measured / margin <= threshold <= measured``: the calibration run passes, and the
+    threshold is not further from it than the documented margin.
+    """
+    if op == "<=":
+        return measured <= threshold <= measured * margin
+    if op == ">=":
+        return measured / margin <= threshold <= measured
+    raise ValueError(f"unknown gate operator {op!r}")

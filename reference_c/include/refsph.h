@@ -197,6 +197,11 @@ int refsph_max_threads(void);
 int refsph_max_task_types(void);
 /** @brief Support ratio gamma_K = H/h of @p kernel in @p dim dimensions (0 if unknown). */
 double refsph_kernel_gamma(int kernel, int dim);
+/**
+ * @brief Build id: SHA-256 (64 hex digits) of the sources the library was built from
+ * (reference_c/cmake/refsph_id.cmake); jaxsph/engine_c.py refuses a mismatching library.
+ */
+const char *refsph_build_id(void);
 
 /**
  * @brief sizeof a public struct: "refsph_params", "refsph_step_stats" or

@@ -3,6 +3,7 @@
  * @brief Parameters, input validation (the words of docs/conventions.md "Bad input"
  * and jaxsph/checks.py), and copying fields in and out by creation index.
  */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stddef.h>
@@ -103,27 +104,43 @@ int engine_check_params(const struct refsph_params *p, struct error *err) {
       return error_set(err, REFSPH_EINVAL, "box is [%s, %s, %s], must be 3 finite positive sides",
                        error_repr(a, p->box[0]), error_repr(b, p->box[1]),
                        error_repr(c, p->box[2]));
+  /* The one table of run-parameter rules, in the order and words of jaxsph.checks.PARAM_RULES
+   * (docs/conventions.md "Bad input"): value > low (>= low where inclusive), finite unless
+   * inf is allowed. max_h_iterations is an int here, so "an integer" holds by type; floats
+   * are shown as Python's repr() shows them ("1.0"), integers as integers. */
   const struct {
     const char *name;
     double val, low;
-  } gt[] = {{"eta", p->eta, 0.0},
-            {"gamma", p->gamma, 1.0},
-            {"cfl", p->cfl, 0.0},
-            {"h_tolerance", p->h_tolerance, 0.0},
-            {"max_volume_change", p->max_volume_change, 1.0},
-            {"dt_max", p->dt_max, 0.0}};
-  for (size_t i = 0; i < sizeof gt / sizeof gt[0]; i++)
-    if (!(gt[i].val > gt[i].low))
-      return error_set(err, REFSPH_EINVAL, "%s is %s, must be > %s", gt[i].name,
-                       error_repr(a, gt[i].val), error_repr(b, gt[i].low));
-  if (!(p->alpha >= 0.0))
-    return error_set(err, REFSPH_EINVAL, "alpha is %s, must be >= 0", error_repr(a, p->alpha));
-  if (!(0.0 <= p->h_min && p->h_min < p->h_max))
+    int inclusive, inf_ok, is_int;
+  } rules[] = {{"eta", p->eta, 0.0, 0, 0, 0},
+               {"h_tolerance", p->h_tolerance, 0.0, 0, 0, 0},
+               {"max_h_iterations", (double)p->max_h_iterations, 1.0, 1, 0, 1},
+               {"h_min", p->h_min, 0.0, 1, 0, 0},
+               {"h_max", p->h_max, 0.0, 0, 1, 0},
+               {"gamma", p->gamma, 1.0, 0, 0, 0},
+               {"alpha", p->alpha, 0.0, 1, 0, 0},
+               {"cfl", p->cfl, 0.0, 0, 0, 0},
+               {"max_volume_change", p->max_volume_change, 1.0, 0, 0, 0},
+               {"dt_max", p->dt_max, 0.0, 0, 1, 0}};
+  for (size_t i = 0; i < sizeof rules / sizeof rules[0]; i++) {
+    const double val = rules[i].val;
+    if (rules[i].is_int) {
+      snprintf(a, sizeof a, "%.0f", val);
+      snprintf(b, sizeof b, "%.0f", rules[i].low);
+    } else {
+      error_repr(a, val);
+      error_repr(b, rules[i].low);
+    }
+    if (!isfinite(val) && !(rules[i].inf_ok && val == INFINITY))
+      return error_set(err, REFSPH_EINVAL, "%s is %s, must be finite%s", rules[i].name, a,
+                       rules[i].inf_ok ? " (or inf)" : "");
+    if (rules[i].inclusive ? !(val >= rules[i].low) : !(val > rules[i].low))
+      return error_set(err, REFSPH_EINVAL, "%s is %s, must be %s %s", rules[i].name, a,
+                       rules[i].inclusive ? ">=" : ">", b);
+  }
+  if (!(p->h_min < p->h_max))
     return error_set(err, REFSPH_EINVAL, "h_min, h_max are %s, %s: need 0 <= h_min < h_max",
                      error_repr(a, p->h_min), error_repr(b, p->h_max));
-  if (p->max_h_iterations < 1)
-    return error_set(err, REFSPH_EINVAL, "max_h_iterations is %d, must be >= 1",
-                     p->max_h_iterations);
   if (p->threads < 1)
     return error_set(err, REFSPH_EINVAL, "threads is %d, must be >= 1", p->threads);
   if (p->threads > REFSPH_MAX_THREADS)
@@ -215,6 +232,15 @@ int engine_check_particles(const struct refsph_params *p, const struct kernel *k
         return error_set(err, REFSPH_EINVAL, "%s of particle %lld is %s, must be %s",
                          pos[q].name, (long long)id[i], error_fmt(a, pos[q].arr[i]),
                          pos[q].strict ? "> 0" : ">= 0");
+  }
+  /* Subnormal m or h: m / h^dim and the forces overflow or lose every digit. */
+  for (int q = 0; q < 2; q++) {
+    if (pos[q].arr == NULL) continue;
+    for (size_t i = 0; i < n; i++)
+      if (pos[q].arr[i] < DBL_MIN)
+        return error_set(err, REFSPH_EINVAL, "%s of particle %lld is %s, must be >= %s (the "
+                         "smallest normal float64)", pos[q].name, (long long)id[i],
+                         error_fmt(a, pos[q].arr[i]), error_fmt(b, DBL_MIN));
   }
   for (size_t i = 0; i < n; i++)
     if (id[i] < 0)

@@ -12,11 +12,13 @@
 #endif
 
 #include <errno.h>
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include "io_internal.h"
 
@@ -229,8 +231,10 @@ static int check_values(const struct io_ctx *c, const struct ic_dataset *d, cons
         snprintf(name, sizeof name, "%s", d->field);
       else
         snprintf(name, sizeof name, "%s[%d]", d->field, k);
-      const char *bad = !isfinite(val)              ? "finite"
-                        : range == 1 && !(val > 0)  ? "> 0"
+      const char *bad = !isfinite(val)               ? "finite"
+                        : range == 1 && !(val > 0)   ? "> 0"
+                        : range == 1 && val < DBL_MIN
+                            ? ">= 2.2250738585072014e-308 (the smallest normal float64)"
                         : range == 2 && !(val >= 0) ? ">= 0"
                                                     : NULL;
       char vb[32];
@@ -441,6 +445,57 @@ static int open_ics_file(const struct io_ctx *c, const char *path, hid_t *file) 
   return REFSPH_OK;
 }
 
+/** @brief Bytes of memory still available (MemAvailable of /proc/meminfo, else physical). */
+static double available_memory(void) {
+  FILE *fp = fopen("/proc/meminfo", "r");
+  if (fp != NULL) {
+    char line[256];
+    unsigned long long kb;
+    while (fgets(line, sizeof line, fp) != NULL)
+      if (sscanf(line, "MemAvailable: %llu kB", &kb) == 1) {
+        fclose(fp);
+        return 1024.0 * (double)kb;
+      }
+    fclose(fp);
+  }
+  const long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGE_SIZE);
+  return pages > 0 && page > 0 ? (double)pages * (double)page : HUGE_VAL;
+}
+
+/**
+ * @brief Refuse a claimed N the file does not store or memory cannot hold, before
+ * anything is allocated (jaxsph.hdf5.readers `_check_claimed_n`, `_check_storage`):
+ * the six arrays need 80 bytes a particle (twice that in the Python reader); an
+ * unfiltered dataset must store all of its bytes (chunks never written read as fill
+ * values, a huge claimed N over a tiny file).
+ */
+static int check_claimed_size(const struct io_ctx *c, const struct ic_dataset ds[DS_COUNT],
+                              size_t n) {
+  const double need = 80.0 * (double)n, have = available_memory();
+  if (need > have)
+    return io_fail(c, REFSPH_EINVAL, 0,
+                   "NumPart_Total[0] of /Header claims N = %zu particles, which need %.3g GiB "
+                   "to read; only %.3g GiB of memory is available", n, need / 1073741824.0,
+                   have / 1073741824.0);
+  for (int k = 0; k < DS_COUNT; k++) {
+    hid_t ty = H5Dget_type(ds[k].dset), pl = H5Dget_create_plist(ds[k].dset);
+    const size_t item = ty >= 0 ? H5Tget_size(ty) : 0;
+    const int nfilters = pl >= 0 ? H5Pget_nfilters(pl) : -1;
+    h5_close(&ty);
+    h5_close(&pl);
+    if (item == 0 || nfilters < 0)
+      return io_fail(c, REFSPH_EIO, 1, "cannot read the storage of /PartType0/%s", ds[k].name);
+    const double want = (double)n * (double)ds[k].components * (double)item;
+    const double stored = (double)H5Dget_storage_size(ds[k].dset);
+    if (nfilters == 0 && stored < want)
+      return io_fail(c, REFSPH_EINVAL, 0,
+                     "/PartType0/%s claims %zu particles (%.0f bytes) but the file stores only "
+                     "%.0f bytes of it (never written or truncated)", ds[k].name, n, want,
+                     stored);
+  }
+  return REFSPH_OK;
+}
+
 /**
  * @brief Open, size-check, read and check the six datasets @p ds of `/PartType0`
  * group @p grp (N = @p total rows each) into @p ics.
@@ -457,6 +512,7 @@ static int read_particles(const struct io_ctx *c, hid_t grp, struct ic_dataset d
                      "/PartType0/%s has %llu rows but NumPart_Total[0] of /Header is %lld",
                      ds[k].name, (unsigned long long)ds[k].n, total);
   const size_t n = (size_t)total;
+  if ((rc = check_claimed_size(c, ds, n))) return rc;
   if ((rc = read_ic_ids(c, &ds[DS_ID], n, &ics->id)) ||
       (rc = read_ic_doubles(c, &ds[DS_X], n, &ics->x)) ||
       (rc = read_ic_doubles(c, &ds[DS_V], n, &ics->v)) ||

@@ -12,17 +12,27 @@
  *               integers, big-endian, strings), header and unit attributes changed,
  *               NaN/inf/negative values, duplicate ids
  *
- * Where flips and bursts go (FUZZ_IO_REGION): by default the superblock (first 96
- * bytes) and the raw data of the six datasets, so that corrupted values (NaN, inf,
- * huge, negative, repeated ids) and a corrupted file signature/superblock are read.
- * FUZZ_IO_REGION=anywhere also corrupts the object headers and B-trees. That region
- * is excluded by default because there libhdf5 (1.10.8) itself is not robust under
- * ASan: corrupted attribute messages give heap-buffer-overflow and use-after-free in
+ * Where flips and bursts go (FUZZ_IO_REGION): by default anywhere in the file:
+ * the superblock, the object headers, B-trees and heaps, and the raw data of the six
+ * datasets. There libhdf5 (1.10.8) itself is not robust under ASan: corrupted
+ * attribute messages give heap-buffer-overflow and use-after-free in
  * H5O__msg_iterate_real (via H5Aexists), failed object-header decodes leak from the
  * metadata cache (H5C_protect, from H5Gopen2/H5Dopen2), and corrupted sizes ask for
  * multi-terabyte allocations; such reports have only libhdf5 frames above the H5*
- * call, so they say nothing about the reader. FUZZ_IO_REGION=superblock corrupts
- * the superblock only.
+ * call, so they say nothing about the reader. They are suppressed, not avoided, by
+ * two narrow, commented suppression files beside this one (fuzz_io_asan.supp:
+ * reports of interceptors called from libhdf5; fuzz_io_lsan.supp: leaks of memory
+ * libhdf5 allocated), which __asan_default_options and __lsan_default_options below
+ * load, with allocator_may_return_null=1 so that a huge request fails as it does
+ * without ASan. FUZZ_IO_REGION=raw corrupts the datasets' raw data only,
+ * FUZZ_IO_REGION=superblock the superblock (first 96 bytes) only, any other value
+ * both (the default before issue 19).
+ *
+ * Known: with seed 20240611 the plain build survives the default 120 inputs per
+ * class anywhere; some later corrupted object headers (e.g. flip 329 of 400) make
+ * libhdf5 corrupt its own heap and glibc abort ("corrupted double-linked list")
+ * inside H5Aexists. That is a libhdf5 bug no reader can catch; refsph then dies by
+ * SIGABRT instead of exiting 2.
  *
  * Each input is read in a forked child (with an alarm against hangs), which checks
  * that the reader returns REFSPH_OK with sane arrays, or an error code with a
@@ -50,6 +60,41 @@
 
 #include "io.h"
 #include "io_test_ics.h"
+
+/**
+ * @brief @p prefix, this file's directory (from __FILE__), @p name and @p suffix into
+ * @p buf. No libc calls and no instrumentation: it runs inside the sanitizer's start-up,
+ * before its shadow memory exists.
+ */
+#define FUZZ_NO_SANITIZE __attribute__((no_sanitize_address))
+FUZZ_NO_SANITIZE static const char *beside_this_file(char *buf, size_t len, const char *prefix,
+                                    const char *name, const char *suffix) {
+  const char *file = __FILE__;
+  size_t dlen = 0, n = 0;
+  for (size_t k = 0; file[k]; k++)
+    if (file[k] == '/') dlen = k + 1;
+  for (const char *p = prefix; *p && n + 1 < len; p++) buf[n++] = *p;
+  for (size_t k = 0; k < dlen && n + 1 < len; k++) buf[n++] = file[k];
+  for (const char *p = name; *p && n + 1 < len; p++) buf[n++] = *p;
+  for (const char *p = suffix; *p && n + 1 < len; p++) buf[n++] = *p;
+  buf[n] = '\0';
+  return buf;
+}
+
+/* Sanitizer defaults (read before main when built with -fsanitize=address; unused
+ * otherwise): the suppression files of the file comment. ASAN_OPTIONS and
+ * LSAN_OPTIONS from the environment still apply on top. */
+const char *__asan_default_options(void);
+const char *__lsan_default_options(void);
+FUZZ_NO_SANITIZE const char *__asan_default_options(void) {
+  static char buf[1024];
+  return beside_this_file(buf, sizeof buf, "suppressions=", "fuzz_io_asan.supp",
+                          ":allocator_may_return_null=1");
+}
+FUZZ_NO_SANITIZE const char *__lsan_default_options(void) {
+  static char buf[1024];
+  return beside_this_file(buf, sizeof buf, "suppressions=", "fuzz_io_lsan.supp", "");
+}
 
 /** Exit code of a child whose checks failed (others are crashes or sanitizer reports). */
 #define CHILD_CHECK_FAILED 3
@@ -315,12 +360,12 @@ int main(void) {
     failed = 1;
   }
   outcomes[F_STRUCTURE][0] = 0;
-  /* Where flips and bursts go (see the file comment for why not everywhere). */
+  /* Where flips and bursts go (see the file comment). */
   const char *where = getenv("FUZZ_IO_REGION");
-  if (where && strcmp(where, "anywhere") == 0) {
+  if (!where || !where[0] || strcmp(where, "anywhere") == 0) {
     regions[nregions++] = (struct region){0, blen};
     regions_total = blen;
-  } else if (where && strcmp(where, "superblock") == 0) {
+  } else if (strcmp(where, "superblock") == 0) {
     regions[nregions++] = (struct region){0, 96};
     regions_total = 96;
   } else {
@@ -382,7 +427,7 @@ int main(void) {
   rmdir(dir);
 
   printf("fuzz_io: %d iterations per class, seed %s, flips/bursts in %s\n", iters,
-         seed_env ? seed_env : "20240611", where ? where : "superblock+raw");
+         seed_env ? seed_env : "20240611", where && where[0] ? where : "anywhere");
   printf("  %-10s %6s %6s %6s %6s %6s\n", "class", "OK", "EINVAL", "EIO", "ENOMEM", "FAILED");
   for (int c = 0; c < F_NCLASS; c++)
     printf("  %-10s %6d %6d %6d %6d %6d\n", class_names[c], outcomes[c][0], outcomes[c][1],
