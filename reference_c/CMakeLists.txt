@@ -20,7 +20,8 @@ find_package(Threads REQUIRED)
 
 set(REFSPH_C_FLAGS -std=c11 -D_POSIX_C_SOURCE=200809L -Wall -Wextra -Werror -pedantic
     -ffp-contract=off)
-set(REFSPH_OPT_FLAGS -O3)
+set(REFSPH_OPT_FLAGS -O3 CACHE STRING
+    "Optimisation flags of the engine (the tests' deliberate-bug builds take -O0)")
 set(REFSPH_SAN_FLAGS "")
 if(REFSPH_SANITIZE STREQUAL "address")
   set(REFSPH_SAN_FLAGS -fsanitize=address,undefined -fno-omit-frame-pointer

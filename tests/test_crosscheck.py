@@ -138,8 +138,10 @@ def _build_mutant(tmp_path, name, relpath, old, new):
     assert text.count(old) == 1, f"mutation {name}: the original text is not unique in {relpath}"
     target.write_text(text.replace(old, new))
     build = tmp_path / "build"
+    # -O0: a mutant build takes about a second, and 3 steps of sod_1d need no speed.
     subprocess.run(["cmake", "-S", str(src), "-B", str(build), "-DREFSPH_BUILD_TESTS=OFF",
-                    "-DCMAKE_BUILD_TYPE=Release"], check=True, capture_output=True)
+                    "-DCMAKE_BUILD_TYPE=Release", "-DREFSPH_OPT_FLAGS=-O0"],
+                   check=True, capture_output=True)
     subprocess.run(["cmake", "--build", str(build), "-j2", "--target", "refsph_lib"],
                    check=True, capture_output=True)
     libs = list(build.rglob("librefsph.so"))
@@ -147,15 +149,9 @@ def _build_mutant(tmp_path, name, relpath, old, new):
     return libs[0]
 
 
-#: Each mutant costs a C build and a fresh oracle compile (~40 s): CI runs one force-loop
-#: and one periodic-boundary bug, `-m slow` all four.
-_CI_MUTANTS = ("viscosity_sign", "periodic_pair_skipped")
-
-
 @pytest.mark.xdist_group("mutants")   # one worker: the C builds do not compete
-@pytest.mark.parametrize("name, relpath, old, new, phase, fields", [
-    pytest.param(*m, id=m[0], marks=() if m[0] in _CI_MUTANTS else pytest.mark.slow)
-    for m in MUTATIONS])
+@pytest.mark.parametrize("name, relpath, old, new, phase, fields",
+                         [pytest.param(*m, id=m[0]) for m in MUTATIONS])
 def test_deliberate_bug_is_caught(tmp_path, name, relpath, old, new, phase, fields):
     lib = _build_mutant(tmp_path, name, relpath, old, new)
     # The mutant's own build id is the one to accept (the binding refuses any other).
