@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from jaxsph import cases, engine_c
+from jaxsph import cases, engine_c, refsph_lib
 from jaxsph.oracle import kernels
 from jaxsph.oracle.state import KERNELS, PARAM_DEFAULTS, Params
 
@@ -21,10 +21,10 @@ from jaxsph.oracle.state import KERNELS, PARAM_DEFAULTS, Params
 def c_defaults():
     """The C defaults by field name (skipped where no library is built)."""
     try:
-        lib = engine_c._lib()
+        lib = refsph_lib.load()
     except FileNotFoundError as exc:
         pytest.skip(str(exc))
-    p = engine_c._Params()
+    p = refsph_lib.Params()
     lib.refsph_params_default(ctypes.byref(p))
     _, fields = engine_c.struct_layout("refsph_params")
     out = {}
@@ -63,7 +63,7 @@ def test_defaults_table_is_the_dataclass():
 @pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("dim", [1, 2, 3])
 def test_kernel_gamma_is_the_same_in_c_and_python(c_defaults, kernel, dim):
-    c = engine_c._lib().refsph_kernel_gamma(engine_c.KERNELS[kernel], dim)
+    c = refsph_lib.load().refsph_kernel_gamma(engine_c.KERNELS[kernel], dim)
     py = kernels.kernel_gamma(dim, kernel)
     assert _bits(c) == _bits(py), f"gamma_K of {kernel} in {dim}D: C {c!r}, Python {py!r}"
     assert math.isfinite(c) and c > 1.0

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxsph import engine_c
+from jaxsph import engine_c, refsph_lib
 from jaxsph.oracle.state import Params, State
 
 REPO = Path(__file__).resolve().parent.parent
@@ -54,9 +54,9 @@ def built():
     assert lib.is_file()
     old = os.environ.get("JAXSPH_REFSPH_LIB")
     os.environ["JAXSPH_REFSPH_LIB"] = str(lib)
-    engine_c._LIB = None  # reload from the new build
+    refsph_lib._LIB = None  # reload from the new build
     yield BUILD
-    engine_c._LIB = None
+    refsph_lib._LIB = None
     if old is None:
         os.environ.pop("JAXSPH_REFSPH_LIB", None)
     else:
@@ -107,12 +107,12 @@ def test_library_is_the_one_built_from_this_tree(built):
 
 def test_mismatching_library_is_refused(built, monkeypatch):
     monkeypatch.setenv("JAXSPH_REFSPH_BUILD_ID", "0" * 64)
-    monkeypatch.setattr(engine_c, "_LIB", None)
+    monkeypatch.setattr(refsph_lib, "_LIB", None)
     with pytest.raises(engine_c.LibraryMismatch, match="built from other sources"):
-        engine_c._lib()
+        refsph_lib.load()
     # Without an exact path, a stale build is not picked: the search names what it found.
     monkeypatch.delenv("JAXSPH_REFSPH_LIB")
-    monkeypatch.setattr(engine_c, "_candidates", lambda: [built / "librefsph.so"])
+    monkeypatch.setattr(refsph_lib, "_candidates", lambda: [built / "librefsph.so"])
     with pytest.raises(engine_c.LibraryMismatch, match="no librefsph.so built from this"):
         engine_c.find_library()
 

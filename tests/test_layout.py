@@ -11,14 +11,14 @@ import ctypes
 
 import pytest
 
-from jaxsph import engine_c
+from jaxsph import engine_c, refsph_lib
 
 
 @pytest.fixture(scope="module")
 def lib():
     """The C library (skipped where none is built)."""
     try:
-        return engine_c._lib()
+        return refsph_lib.load()
     except FileNotFoundError as exc:
         pytest.skip(str(exc))
 
@@ -48,7 +48,7 @@ def test_counts_and_names_come_from_c(lib):
     assert len(engine_c.STATUS) == lib.refsph_status_count()
     assert engine_c.STATUS[engine_c.OK] == "OK"
     assert {"EINVAL", "ENOMEM"} <= set(engine_c.STATUS.values())
-    assert engine_c.SUBTYPES == tuple(lib.refsph_task_subtype_name(k).decode()
+    assert tuple(engine_c.SUBTYPES) == tuple(lib.refsph_task_subtype_name(k).decode()
                                       for k in range(lib.refsph_task_subtype_count()))
     stats = engine_c.MIRRORS["refsph_step_stats"]
     assert stats.busy.size // ctypes.sizeof(ctypes.c_double) == lib.refsph_max_threads()

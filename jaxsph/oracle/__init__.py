@@ -10,7 +10,9 @@ module          what it holds                                       C twin
 ``kernels``     cubic spline and Wendland C2, gamma_K               ``kernel.h``
 ``iact``        the density and force pair terms                    ``iact.h``
 ``hydro``       equation of state, end density, prepare/end force   ``hydro.h``
+``grid``        `CellGrid`, `Level`: the static shape of the search ``space.h``
 ``cells``       nested cell grids and neighbour tables              ``space.c``, ``cell.c``
+``bitselect``   the first K set bits of packed masks (the build)
 ``pairs``       pair geometry over the tables, `rowwise` sums       (the runners' caches)
 ``density``     the density loop                                    ``runner_density.c``
 ``ghost``       the h solve, end density, prepare force             ``runner_ghost.c``

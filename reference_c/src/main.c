@@ -16,29 +16,26 @@
 #define _POSIX_C_SOURCE 200809L
 #endif
 
-#include <dirent.h>
 #include <errno.h>
-#include <fcntl.h>
 #include <hdf5.h>
 #include <inttypes.h>
 #include <math.h>
-#include <signal.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
 #include <time.h>
 #include <unistd.h>
 
 #include "io.h"
+#include "outdir.h"
 #include "refsph.h"
 
 /** Exit codes (conventions.md "Interfaces"). */
 enum { EXIT_OK = 0, EXIT_FAILED = 1, EXIT_USAGE = 2 };
 
 /** Length of message buffers. */
-#define MSG_LEN 1024
+#define MSG_LEN OUTDIR_MSG_LEN
 
 /** Most `--set` options on one command line. */
 #define MAX_SETS 64
@@ -324,192 +321,6 @@ static void list_fields(double gamma) {
   }
 }
 
-/** @brief Create directory @p path and its parents (like mkdir -p). @return 0 or -1. */
-static int make_dirs(const char *path, char *msg) {
-  char buf[1024];
-  if (snprintf(buf, sizeof buf, "%s", path) >= (int)sizeof buf)
-    return snprintf(msg, MSG_LEN, "--out %.100s...: path too long", path), -1;
-  for (char *p = buf + 1;; p++) {
-    const int end = *p == '\0';
-    if (*p == '/' || end) {
-      *p = '\0';
-      struct stat st;
-      if (mkdir(buf, 0777) != 0 && errno != EEXIST)
-        return snprintf(msg, MSG_LEN, "cannot create directory %.512s: %.200s", buf,
-                        strerror(errno)),
-               -1;
-      if (stat(buf, &st) != 0 || !S_ISDIR(st.st_mode))
-        return snprintf(msg, MSG_LEN, "--out %.400s: %.400s is not a directory", path, buf), -1;
-      if (end) return 0;
-      *p = '/';
-    }
-  }
-}
-
-/** The run manifest and the lock file of an output directory (jaxsph/simulate.py
- * MANIFEST and LOCK: the same names and rules, docs/conventions.md "Output directories"). */
-#define MANIFEST "manifest.hdf5"
-#define LOCK ".jaxsph.lock"
-
-/** An output directory owned by this run. */
-struct outdir {
-  char lock[4096];     /*!< path of the lock file */
-  char manifest[4096]; /*!< path of the manifest */
-  int held;            /*!< the lock file is ours */
-};
-
-/** @brief Whether @p name is `snapshot_<digits>.hdf5`. */
-static int is_snapshot_name(const char *name) {
-  const char *p = name + strlen("snapshot_");
-  if (strncmp(name, "snapshot_", strlen("snapshot_")) != 0 || *p < '0' || *p > '9') return 0;
-  while (*p >= '0' && *p <= '9') p++;
-  return strcmp(p, ".hdf5") == 0;
-}
-
-/** @brief Whether @p name ends with @p suffix. */
-static int ends_with(const char *name, const char *suffix) {
-  const size_t n = strlen(name), k = strlen(suffix);
-  return n >= k && strcmp(name + n - k, suffix) == 0;
-}
-
-/** @brief Whether @p name is a temporary file of an interrupted write (either engine's). */
-static int is_stale_name(const char *name) {
-  return (strncmp(name, ".snapshot_", 10) == 0 && ends_with(name, ".tmp")) ||
-         (strncmp(name, "snapshot_", 9) == 0 && ends_with(name, ".hdf5.tmp")) ||
-         (strncmp(name, "." MANIFEST ".", strlen(MANIFEST) + 2) == 0 && ends_with(name, ".tmp")) ||
-         strcmp(name, MANIFEST ".tmp") == 0;
-}
-
-/** @brief Take the lock file of @p dir (a stale one, whose process is gone, is taken over). */
-static int take_lock(struct outdir *od, const char *dir, char *msg) {
-  char host[256] = "";
-  if (gethostname(host, sizeof host - 1) != 0) snprintf(host, sizeof host, "unknown");
-  for (int attempt = 0; attempt < 2; attempt++) {
-    int fd = open(od->lock, O_CREAT | O_EXCL | O_WRONLY, 0644);
-    if (fd >= 0) {
-      char text[320];
-      const int len = snprintf(text, sizeof text, "%ld %s\n", (long)getpid(), host);
-      const int ok = write(fd, text, (size_t)len) == len;
-      close(fd);
-      od->held = 1;
-      if (!ok)
-        return snprintf(msg, MSG_LEN, "--out %.400s: cannot write the lock file %.400s", dir,
-                        od->lock),
-               -1;
-      return 0;
-    }
-    if (errno != EEXIST)
-      return snprintf(msg, MSG_LEN, "--out %.400s: cannot create the lock file %.400s: %.100s",
-                      dir, od->lock, strerror(errno)),
-             -1;
-    long pid = -1;
-    char other[256] = "?";
-    FILE *fp = fopen(od->lock, "r");
-    if (fp != NULL) {
-      if (fscanf(fp, "%ld %255s", &pid, other) < 1) pid = -1;
-      fclose(fp);
-    }
-    if (pid > 0 && strcmp(other, host) == 0 && kill((pid_t)pid, 0) != 0 && errno == ESRCH) {
-      unlink(od->lock); /* stale: its process is gone */
-      continue;
-    }
-    return snprintf(msg, MSG_LEN, "--out %.400s: another run (pid %ld on %.100s) is writing into "
-                    "this directory (lock file %.300s); wait for it, or remove the lock file if "
-                    "that run is gone", dir, pid, other, od->lock),
-           -1;
-  }
-  return snprintf(msg, MSG_LEN, "--out %.400s: cannot take the lock file %.400s", dir, od->lock),
-         -1;
-}
-
-/** @brief Remove the lock file if it is ours. */
-static void release_outdir(struct outdir *od) {
-  if (od->held) unlink(od->lock);
-  od->held = 0;
-}
-
-/**
- * @brief Make @p dir ours: create it, take the lock, refuse another run's series unless
- * @p overwrite (which removes it), and remove stale temporary files.
- * @return 0, or -1 with @p msg set
- */
-static int prepare_outdir(struct outdir *od, const char *dir, int overwrite, char *msg) {
-  memset(od, 0, sizeof *od);
-  if (make_dirs(dir, msg)) return -1;
-  if (snprintf(od->lock, sizeof od->lock, "%s/%s", dir, LOCK) >= (int)sizeof od->lock ||
-      snprintf(od->manifest, sizeof od->manifest, "%s/%s", dir, MANIFEST) >=
-          (int)sizeof od->manifest)
-    return snprintf(msg, MSG_LEN, "--out %.100s...: path too long", dir), -1;
-  if (take_lock(od, dir, msg)) return -1;
-  for (int pass = 0; pass < 2; pass++) { /* 0: count the series; 1: remove */
-    DIR *d = opendir(dir);
-    if (d == NULL) {
-      release_outdir(od);
-      return snprintf(msg, MSG_LEN, "--out %.400s: cannot list it: %.200s", dir, strerror(errno)),
-             -1;
-    }
-    long snaps = 0, manifest = 0;
-    struct dirent *e;
-    while ((e = readdir(d)) != NULL) {
-      const int series = is_snapshot_name(e->d_name) || strcmp(e->d_name, MANIFEST) == 0;
-      snaps += is_snapshot_name(e->d_name);
-      manifest += strcmp(e->d_name, MANIFEST) == 0;
-      if (pass == 1 && (series || is_stale_name(e->d_name))) {
-        char path[8192];
-        snprintf(path, sizeof path, "%s/%s", dir, e->d_name);
-        if (unlink(path) != 0 && errno != ENOENT) {
-          closedir(d);
-          release_outdir(od);
-          return snprintf(msg, MSG_LEN, "--out %.400s: cannot remove %.300s: %.100s", dir,
-                          e->d_name, strerror(errno)),
-                 -1;
-        }
-      }
-    }
-    closedir(d);
-    if (pass == 0 && (snaps || manifest) && !overwrite) {
-      release_outdir(od);
-      return snprintf(msg, MSG_LEN, "--out %.400s: holds another run's series (%ld snapshot(s)%s); "
-                      "give --overwrite to replace it, or another directory", dir, snaps,
-                      manifest ? " and a manifest" : ""),
-             -1;
-    }
-  }
-  return 0;
-}
-
-/** @brief Write a string attribute @p name = @p value on @p obj. @return 0 or -1. */
-static int h5_attr_text(hid_t obj, const char *name, const char *value) {
-  hid_t ty = H5Tcopy(H5T_C_S1), sp = H5Screate(H5S_SCALAR);
-  int rc = -1;
-  if (ty >= 0 && sp >= 0 && H5Tset_size(ty, strlen(value) > 0 ? strlen(value) : 1) >= 0) {
-    hid_t a = H5Acreate2(obj, name, ty, sp, H5P_DEFAULT, H5P_DEFAULT);
-    if (a >= 0) {
-      rc = H5Awrite(a, ty, value[0] ? value : " ") < 0 ? -1 : 0;
-      H5Aclose(a);
-    }
-  }
-  if (ty >= 0) H5Tclose(ty);
-  if (sp >= 0) H5Sclose(sp);
-  return rc;
-}
-
-/** @brief Write @p count numbers (native type @p type) as attribute @p name on @p obj. */
-static int h5_attr_num(hid_t obj, const char *name, hid_t type, const void *values,
-                       hsize_t count) {
-  hid_t sp = count == 1 ? H5Screate(H5S_SCALAR) : H5Screate_simple(1, &count, NULL);
-  int rc = -1;
-  if (sp >= 0) {
-    hid_t a = H5Acreate2(obj, name, type, sp, H5P_DEFAULT, H5P_DEFAULT);
-    if (a >= 0) {
-      rc = H5Awrite(a, type, values) < 0 ? -1 : 0;
-      H5Aclose(a);
-    }
-    H5Sclose(sp);
-  }
-  return rc;
-}
-
 /** @brief Seconds on a monotonic clock. */
 static double now(void) {
   struct timespec ts;
@@ -559,37 +370,37 @@ static int write_manifest(const struct run *r, const char *status, char *msg) {
   snprintf(version, sizeof version, "refsph build %s", refsph_build_id());
   const double t0 = r->ics->has_time ? r->ics->time : 0.0;
   const long long snaps = o->snapshots, threads = r->params.threads, files = r->written;
-  int bad = h5_attr_text(f, "Command", r->command) || h5_attr_text(f, "Engine", "refsph") ||
-            h5_attr_text(f, "Version", version) || h5_attr_text(f, "Status", status) ||
-            h5_attr_text(f, "Started", r->started) ||
-            h5_attr_num(f, "TimeStart", H5T_NATIVE_DOUBLE, &t0, 1) ||
-            h5_attr_num(f, "Snapshots", H5T_NATIVE_LLONG, &snaps, 1) ||
-            h5_attr_num(f, "NumFiles", H5T_NATIVE_LLONG, &files, 1) ||
-            h5_attr_num(f, "Threads", H5T_NATIVE_LLONG, &threads, 1) ||
-            h5_attr_text(f, "Mode", mode_names[r->params.mode == 1]);
-  if (!bad && o->has_t_end) bad = h5_attr_num(f, "TimeEnd", H5T_NATIVE_DOUBLE, &o->t_end, 1);
+  int bad = outdir_attr_text(f, "Command", r->command) || outdir_attr_text(f, "Engine", "refsph") ||
+            outdir_attr_text(f, "Version", version) || outdir_attr_text(f, "Status", status) ||
+            outdir_attr_text(f, "Started", r->started) ||
+            outdir_attr_num(f, "TimeStart", H5T_NATIVE_DOUBLE, &t0, 1) ||
+            outdir_attr_num(f, "Snapshots", H5T_NATIVE_LLONG, &snaps, 1) ||
+            outdir_attr_num(f, "NumFiles", H5T_NATIVE_LLONG, &files, 1) ||
+            outdir_attr_num(f, "Threads", H5T_NATIVE_LLONG, &threads, 1) ||
+            outdir_attr_text(f, "Mode", mode_names[r->params.mode == 1]);
+  if (!bad && o->has_t_end) bad = outdir_attr_num(f, "TimeEnd", H5T_NATIVE_DOUBLE, &o->t_end, 1);
   if (!bad && o->steps > 0) {
     const long long k = o->steps;
-    bad = h5_attr_num(f, "Steps", H5T_NATIVE_LLONG, &k, 1);
+    bad = outdir_attr_num(f, "Steps", H5T_NATIVE_LLONG, &k, 1);
   }
-  if (!bad && o->dt > 0) bad = h5_attr_num(f, "FixedTimeStep", H5T_NATIVE_DOUBLE, &o->dt, 1);
+  if (!bad && o->dt > 0) bad = outdir_attr_num(f, "FixedTimeStep", H5T_NATIVE_DOUBLE, &o->dt, 1);
   if (!bad && strcmp(status, "complete") == 0) {
     const double tf = refsph_engine_time(r->e);
     const long long k = r->n_steps;
     char fin[32];
     utc_now(fin);
-    bad = h5_attr_num(f, "TimeFinal", H5T_NATIVE_DOUBLE, &tf, 1) ||
-          h5_attr_num(f, "NumSteps", H5T_NATIVE_LLONG, &k, 1) || h5_attr_text(f, "Finished", fin);
+    bad = outdir_attr_num(f, "TimeFinal", H5T_NATIVE_DOUBLE, &tf, 1) ||
+          outdir_attr_num(f, "NumSteps", H5T_NATIVE_LLONG, &k, 1) || outdir_attr_text(f, "Finished", fin);
   }
   hid_t g = bad ? H5I_INVALID_HID : H5Gcreate2(f, "Parameters", H5P_DEFAULT, H5P_DEFAULT,
                                                H5P_DEFAULT);
   if (g < 0) bad = 1;
   for (size_t k = 0; !bad && k < r->nps; k++) {
     const struct io_param *q = &r->ps[k];
-    bad = q->type == IO_PARAM_STRING ? h5_attr_text(g, q->name, q->text)
+    bad = q->type == IO_PARAM_STRING ? outdir_attr_text(g, q->name, q->text)
           : q->type == IO_PARAM_DOUBLE
-              ? h5_attr_num(g, q->name, H5T_NATIVE_DOUBLE, q->d, (hsize_t)q->count)
-              : h5_attr_num(g, q->name, H5T_NATIVE_INT64, q->i, (hsize_t)q->count);
+              ? outdir_attr_num(g, q->name, H5T_NATIVE_DOUBLE, q->d, (hsize_t)q->count)
+              : outdir_attr_num(g, q->name, H5T_NATIVE_INT64, q->i, (hsize_t)q->count);
   }
   if (g >= 0) H5Gclose(g);
   if (H5Fclose(f) < 0) bad = 1;
@@ -834,7 +645,7 @@ int main(int argc, char **argv) {
   refsph_engine_set_time(r.e, t_start);
   /* The output directory is checked (and locked) before anything is computed. */
   if (opt.snapshots > 0) {
-    if (prepare_outdir(&od, opt.out, opt.overwrite, msg)) {
+    if (outdir_prepare(&od, opt.out, opt.overwrite, msg)) {
       code = fail(EXIT_USAGE, msg);
       goto done;
     }
@@ -871,7 +682,7 @@ int main(int argc, char **argv) {
   }
 
 done:
-  release_outdir(&od);
+  outdir_release(&od);
   free(command);
   for (int k = 0; k < IO_FIELD_COUNT; k++) free(r.buf[k]);
   refsph_engine_destroy(r.e);
