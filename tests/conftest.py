@@ -159,9 +159,13 @@ def _build_c_library() -> None:
     os.environ.setdefault("JAXSPH_REFSPH_BUILD_ID", engine_c.source_build_id(REPO / "reference_c"))
     if os.environ.get("JAXSPH_REFSPH_LIB"):
         return
-    wheel = __import__("pathlib").Path(jaxsph.__file__).resolve().parent / "lib" / "librefsph.so"
+    package = __import__("pathlib").Path(jaxsph.__file__).resolve().parent
+    wheel = package / "lib" / "librefsph.so"
     if wheel.is_file():
         os.environ["JAXSPH_REFSPH_LIB"] = str(wheel)
+        exe = package / "bin" / "refsph"
+        if exe.is_file():
+            os.environ.setdefault("JAXSPH_REFSPH_BIN", str(exe))
         return
     cmake = shutil.which("cmake")
     if cmake is None:
@@ -184,6 +188,23 @@ def _build_c_library() -> None:
     exe = C_BUILD / "refsph"
     if exe.is_file():
         os.environ.setdefault("JAXSPH_REFSPH_BIN", str(exe))
+
+
+def find_refsph():
+    """Return the refsph program this session tests, or None if it was not built.
+
+    ``JAXSPH_REFSPH_BIN``, which the session sets to the program of the library it
+    tests (`_build_c_library`: the installed wheel's ``jaxsph/bin/refsph`` or its own
+    build); else the program installed beside the package. Never a build found by
+    searching: a leftover build could stand in for the current sources.
+    """
+    env = os.environ.get("JAXSPH_REFSPH_BIN")
+    if env:
+        return env
+    import jaxsph
+
+    exe = __import__("pathlib").Path(jaxsph.__file__).resolve().parent / "bin" / "refsph"
+    return str(exe) if exe.is_file() and os.access(exe, os.X_OK) else None
 
 
 def pytest_configure(config):

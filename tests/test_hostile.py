@@ -20,6 +20,7 @@ import fuzz_ics
 import h5py
 import numpy as np
 import pytest
+from conftest import find_refsph
 
 from jaxsph import cases, io
 from jaxsph.oracle.state import State
@@ -27,17 +28,7 @@ from jaxsph.oracle.state import State
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _find_refsph():
-    env = os.environ.get("JAXSPH_REFSPH_BIN")
-    if env:
-        return env
-    for cand in (REPO / "jaxsph" / "bin" / "refsph", REPO / "build" / "c" / "refsph"):
-        if cand.is_file() and os.access(cand, os.X_OK):
-            return str(cand)
-    return None
-
-
-REFSPH = _find_refsph()
+REFSPH = find_refsph()
 needs_refsph = pytest.mark.skipif(REFSPH is None, reason="refsph not built")
 
 

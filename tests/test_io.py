@@ -4,7 +4,6 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import glob  # noqa: E402
 import os  # noqa: E402
 import subprocess  # noqa: E402
 
@@ -12,6 +11,7 @@ import h5py  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from conftest import find_refsph  # noqa: E402
 
 from jaxsph import cases, io, units  # noqa: E402
 from jaxsph.hdf5 import writers  # noqa: E402
@@ -79,23 +79,11 @@ def test_entropy_exponents_follow_gamma():
     assert row.unit_exponents(1.4) == pytest.approx((-0.4, 3.2, -2.0, 0.0, 0.0))
 
 
-def _find_refsph():
-    env = os.environ.get("JAXSPH_REFSPH_BIN")
-    if env:
-        return env
-    cand = os.path.join(REPO, "jaxsph", "bin", "refsph")
-    if os.path.isfile(cand):
-        return cand
-    found = sorted(p for p in glob.glob(os.path.join(REPO, "build", "**", "refsph"), recursive=True)
-                   if os.path.isfile(p) and os.access(p, os.X_OK))
-    return found[0] if found else None
-
-
 def test_table_matches_c_engine():
-    exe = _find_refsph()
+    exe = find_refsph()
     if exe is None:
-        pytest.skip("refsph not built: set JAXSPH_REFSPH_BIN or build it (jaxsph/bin/refsph, "
-                    "build/**/refsph) to compare the C engine's HDF5 table")
+        pytest.skip("refsph not built: set JAXSPH_REFSPH_BIN or install the package "
+                    "with HDF5 to compare the C engine's HDF5 table")
     proc = subprocess.run([exe, "--list-fields"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, f"{exe} --list-fields failed: {proc.stderr.strip()}"
     c_rows = {}

@@ -1,18 +1,19 @@
 """The `refsph` C program end to end: runs, snapshot naming and times, swiftsimio, exit codes.
 
 Initial conditions are written here with h5py only (no JAX), in SWIFT's IC layout
-(formats.md). The program is found through ``JAXSPH_REFSPH_BIN``, else
-``jaxsph/bin/refsph`` beside the package, else ``<repo>/build/**/refsph``.
+(formats.md). The program is the one of the library under test (`conftest.find_refsph`:
+``JAXSPH_REFSPH_BIN``, which the session sets, else ``jaxsph/bin/refsph`` beside the
+package).
 """
 
 import glob
-import importlib.util
 import os
 import subprocess
 
 import h5py
 import numpy as np
 import pytest
+from conftest import find_refsph
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: Wall-clock limit of one refsph run in these tests, s (the runs take well under 1 s).
@@ -22,22 +23,6 @@ RTOL_TIME = 1e-15
 N_1D = 64  # particles of the 1D test ICs
 BOX_1D = 1.0
 ETA = 1.2348
-
-
-def find_refsph():
-    """Return the path of the refsph program, or None if it was not built."""
-    env = os.environ.get("JAXSPH_REFSPH_BIN")
-    if env:
-        return env
-    spec = importlib.util.find_spec("jaxsph")
-    if spec is not None and spec.origin:
-        cand = os.path.join(os.path.dirname(spec.origin), "bin", "refsph")
-        if os.path.isfile(cand) and os.access(cand, os.X_OK):
-            return cand
-    found = sorted(p for p in glob.glob(os.path.join(REPO, "build", "**", "refsph"),
-                                        recursive=True)
-                   if os.path.isfile(p) and os.access(p, os.X_OK))
-    return found[0] if found else None
 
 
 @pytest.fixture(scope="module")
