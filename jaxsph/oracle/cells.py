@@ -427,6 +427,10 @@ def _level_table(lvl: int, grid: CellGrid, dim: int, srt: _Sorted, blocks: _Bloc
     of at most ``grid.chunk_pairs`` candidate pairs; in each, the hit mask of a
     row is packed into 64-bit words and the first K hits selected in candidate
     order (`bitselect.select_bits`).
+
+    About 80 lines: the batch function (`one_batch`, `candidates`) closes over the
+    level's static shapes and candidate sources; cut apart, each piece would take
+    a dozen of them as arguments.
     """
     levels = grid.levels
     lv = levels[lvl]
