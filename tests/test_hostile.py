@@ -458,3 +458,16 @@ def test_parameter_rules_same_words_both_sides(setting, files, tmp_path):
                       "--set", setting)
     assert_bad_input(proc)
     assert proc.stderr.strip() == f"refsph: {exc.value}"
+
+
+@needs_refsph
+def test_refsph_survives_libhdf5_heap_corruption(tmp_path):
+    """A corrupted attribute datatype on which libhdf5 1.10.8 corrupts its own heap.
+
+    The file is input 329 of `fuzz_io`'s flip class (seed 20240611). Read in-process
+    it aborted refsph at a later allocation (SIGABRT, exit 134); refsph reads its
+    initial conditions in a child process, so it exits 2 with one line.
+    """
+    src = Path(__file__).resolve().parent / "data" / "libhdf5_heap_corruption.hdf5"
+    proc = refsph_cli("--ics", src, "--steps", 1, "--quiet", "--out", tmp_path / "o")
+    assert_bad_input(proc, "refsph:")

@@ -25,6 +25,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include "io.h"
@@ -575,6 +576,112 @@ static int run_steps(struct run *r, char *msg) {
   return EXIT_OK;
 }
 
+/** @brief Write all @p len bytes of @p buf to @p fd. @return 1, or 0 on failure. */
+static int write_all(int fd, const void *buf, size_t len) {
+  const char *p = buf;
+  while (len > 0) {
+    const ssize_t k = write(fd, p, len);
+    if (k < 0 && errno == EINTR) continue;
+    if (k <= 0) return 0;
+    p += k;
+    len -= (size_t)k;
+  }
+  return 1;
+}
+
+/** @brief Read exactly @p len bytes from @p fd into @p buf. @return 1, or 0 on failure. */
+static int read_all(int fd, void *buf, size_t len) {
+  char *p = buf;
+  while (len > 0) {
+    const ssize_t k = read(fd, p, len);
+    if (k < 0 && errno == EINTR) continue;
+    if (k <= 0) return 0;
+    p += k;
+    len -= (size_t)k;
+  }
+  return 1;
+}
+
+/** The arrays of struct io_ics, with the bytes per particle of each. */
+#define ICS_ARRAYS(ics)                                                                     \
+  {{(void **)&(ics)->id, sizeof(int64_t)}, {(void **)&(ics)->x, 3 * sizeof(double)},        \
+   {(void **)&(ics)->v, 3 * sizeof(double)}, {(void **)&(ics)->m, sizeof(double)},          \
+   {(void **)&(ics)->h, sizeof(double)}, {(void **)&(ics)->u, sizeof(double)}}
+
+/** @brief In a child process: read the ICs and send status, message and arrays to @p fd. */
+static void send_ics(int fd, const char *path) {
+  struct io_ics c;
+  char m[MSG_LEN] = "";
+  const int status = io_read_ics(path, &c, m, sizeof m);
+  int ok = write_all(fd, &status, sizeof status) && write_all(fd, m, sizeof m);
+  if (ok && status == REFSPH_OK) {
+    struct { void **a; size_t size; } arrays[] = ICS_ARRAYS(&c);
+    ok = write_all(fd, &c, sizeof c);
+    for (size_t k = 0; ok && k < sizeof arrays / sizeof arrays[0]; k++)
+      ok = write_all(fd, *arrays[k].a, c.n * arrays[k].size);
+  }
+  _exit(ok ? 0 : 1);
+}
+
+/** @brief In this process: receive what send_ics sent. @return 1, or 0 if it broke off. */
+static int receive_ics(int fd, struct io_ics *ics, int *status, char *m) {
+  if (!read_all(fd, status, sizeof *status) || !read_all(fd, m, MSG_LEN)) return 0;
+  m[MSG_LEN - 1] = '\0';
+  if (*status != REFSPH_OK) return 1;
+  if (!read_all(fd, ics, sizeof *ics)) return 0;
+  struct { void **a; size_t size; } arrays[] = ICS_ARRAYS(ics);
+  const size_t count = sizeof arrays / sizeof arrays[0];
+  for (size_t k = 0; k < count; k++) *arrays[k].a = NULL;
+  int ok = 1;
+  for (size_t k = 0; ok && k < count; k++) {
+    *arrays[k].a = malloc(ics->n * arrays[k].size);
+    ok = *arrays[k].a != NULL && read_all(fd, *arrays[k].a, ics->n * arrays[k].size);
+  }
+  if (!ok) io_ics_clean(ics);
+  return ok;
+}
+
+/**
+ * @brief io_read_ics in a child process, the result sent back through a pipe.
+ *
+ * A corrupted file can make libhdf5 corrupt its own heap (fuzz_io.c keeps such an
+ * input), which the C library cannot report and which aborts the process at some
+ * later allocation. Reading in a child keeps that out of this process: the child
+ * sends the status, the message and the arrays and exits; if it dies first, the file
+ * gets a one-line message and exit 2, never a crash of refsph.
+ */
+static int read_ics_guarded(const char *path, struct io_ics *ics, char *msg, size_t len) {
+  int fds[2];
+  if (pipe(fds) != 0) return io_read_ics(path, ics, msg, len);
+  fflush(NULL);
+  const pid_t pid = fork();
+  if (pid < 0) {
+    close(fds[0]);
+    close(fds[1]);
+    return io_read_ics(path, ics, msg, len);
+  }
+  if (pid == 0) {
+    close(fds[0]);
+    send_ics(fds[1], path);
+  }
+  close(fds[1]);
+  int status = REFSPH_EIO, st = 0;
+  char m[MSG_LEN];
+  const int ok = receive_ics(fds[0], ics, &status, m);
+  close(fds[0]);
+  while (waitpid(pid, &st, 0) < 0 && errno == EINTR) continue;
+  if (!ok) {
+    if (WIFSIGNALED(st))
+      snprintf(msg, len, "%.900s: the HDF5 library crashed reading it (signal %d): the "
+               "file is corrupted", path, WTERMSIG(st));
+    else
+      snprintf(msg, len, "%.900s: could not be read (the reading process stopped)", path);
+    return REFSPH_EIO;
+  }
+  if (status != REFSPH_OK) snprintf(msg, len, "%s", m);
+  return status;
+}
+
 /** @brief Report @p msg on stderr and return @p code. */
 static int fail(int code, const char *msg) {
   fprintf(stderr, "refsph: %s\n", msg);
@@ -603,7 +710,7 @@ int main(int argc, char **argv) {
 
   const double t_read = now();
   struct io_ics ics;
-  int status = io_read_ics(opt.ics, &ics, msg, sizeof msg);
+  int status = read_ics_guarded(opt.ics, &ics, msg, sizeof msg);
   if (status != REFSPH_OK) return fail(status == REFSPH_ENOMEM ? EXIT_FAILED : EXIT_USAGE, msg);
   params.dim = ics.dim;
   memcpy(params.box, ics.box, sizeof params.box);

@@ -31,8 +31,9 @@
  * Known: with seed 20240611 the plain build survives the default 120 inputs per
  * class anywhere; some later corrupted object headers (e.g. flip 329 of 400) make
  * libhdf5 corrupt its own heap and glibc abort ("corrupted double-linked list")
- * inside H5Aexists. That is a libhdf5 bug no reader can catch; refsph then dies by
- * SIGABRT instead of exiting 2.
+ * inside H5Aexists. That is a libhdf5 bug no reader can catch in-process, so refsph
+ * reads its initial conditions in a child process (main.c read_ics_guarded) and
+ * exits 2 on such a file.
  *
  * Each input is read in a forked child (with an alarm against hangs), which checks
  * that the reader returns REFSPH_OK with sane arrays, or an error code with a
