@@ -22,7 +22,8 @@ import numpy as np
 
 from jaxsph.compilation import sized_jit
 from jaxsph.oracle import kernels
-from jaxsph.oracle.cells import (
+from jaxsph.oracle.cells import build, cell_side, row_candidates
+from jaxsph.oracle.grid import (
     CHUNK_PAIRS,
     GRID_MARGIN,
     LEVEL_PAIRS,
@@ -31,9 +32,6 @@ from jaxsph.oracle.cells import (
     SEARCH_MARGIN,
     CellGrid,
     Level,
-    build,
-    cell_side,
-    row_candidates,
 )
 
 #: Capacity head-room over the measured occupancies and neighbour counts.
