@@ -173,15 +173,16 @@ def drift(state: State, half: Half, params: Params, dt) -> State:
     Returns
     -------
     State
-        ``x`` drifted and wrapped, ``v`` and ``u`` the predicted values, ``h``
-        and ``rho`` predicted with ``w = (h_dt/h) dt``.
+        ``x`` drifted and wrapped, ``v`` and ``u`` the predicted values,
+        ``v_full`` and ``u_full`` the half-kicked ones, ``h`` and ``rho``
+        predicted with ``w = (h_dt/h) dt``.
     """
     x = wrap(state.x + half.v * dt, params.box, params.dim)
     v_pred = half.v + state.a_hydro * dt / 2.0
     u_pred = half.u + state.u_dt * dt / 2.0
     w = (state.h_dt / state.h) * dt
-    return state.replace(x=x, v=v_pred, u=u_pred, h=state.h * jnp.exp(w),
-                         rho=state.rho * jnp.exp(-params.dim * w))
+    return state.replace(x=x, v=v_pred, u=u_pred, v_full=half.v, u_full=half.u,
+                         h=state.h * jnp.exp(w), rho=state.rho * jnp.exp(-params.dim * w))
 
 
 def kick2(state: State, half: Half, params: Params, dt) -> State:
@@ -207,7 +208,7 @@ def kick2(state: State, half: Half, params: Params, dt) -> State:
     u = jnp.maximum(half.u + state.u_dt * dt / 2.0, half.u / 2.0)
     p = hydro.pressure(state.rho, u, params.gamma)
     c = hydro.soundspeed(p, state.rho, params.gamma)
-    return state.replace(v=v, u=u, pressure=p, soundspeed=c,
+    return state.replace(v=v, u=u, v_full=v, u_full=u, pressure=p, soundspeed=c,
                          v_sig=jnp.maximum(state.v_sig, 2.0 * c), t=state.t + dt)
 
 
@@ -368,11 +369,11 @@ def land_on(t, want, t_end):
 class Phases(NamedTuple):
     """The state after each phase of one step (`step_phases`).
 
-    ``drift`` holds the half-kicked full v and u (what the C engine keeps in its
-    particles between kick1 and kick2) at the drifted positions; ``predicted``
-    the same positions with the predicted v, u, h, rho the density loop starts
-    from; ``force`` the state after both loops; ``kick2`` the state at t + dt
-    with its next ``dt``.
+    ``drift`` (= ``predicted``) holds the drifted positions, the predicted v, u,
+    h, rho the density loop starts from and the half-kicked full values in
+    ``v_full``, ``u_full`` (what the C engine holds between kick1 and kick2);
+    ``force`` the state after both loops; ``kick2`` the state at t + dt with its
+    next ``dt``.
     """
 
     start: State
@@ -398,8 +399,7 @@ def step_phases(state: State, params: Params, dt, grid: cells.CellGrid):
     full, diag = derivatives(pred, params, grid)
     new = kick2(full, half, params, dt)
     new = new.replace(dt=timestep(new, params))
-    return Phases(start=state, drift=pred.replace(v=half.v, u=half.u), predicted=pred,
-                  force=full, kick2=new), diag
+    return Phases(start=state, drift=pred, predicted=pred, force=full, kick2=new), diag
 
 
 def step(state: State, params: Params, dt, grid: cells.CellGrid):

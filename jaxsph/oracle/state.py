@@ -46,12 +46,26 @@ PARTICLE_FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
     "u_dt": ((), "du/dt"),
     "h_dt": ((), "dh/dt"),
     "v_sig": ((), "maximal signal velocity"),
+    "v_full": ((3,), "full velocity (v-hat of docs/timebins.md; = v between global steps)"),
+    "u_full": ((), "full specific internal energy (u-hat; = u between global steps)"),
+    "time_bin": ((), "time bin (int32; 0 before the start-up, docs/timebins.md)"),
 }
+
+#: Particle fields that are not float64: name -> numpy dtype.
+FIELD_DTYPES: dict[str, Any] = {"id": np.int64, "time_bin": np.int32}
+
+#: Per-state scalars besides the particle fields (`State.to_numpy` returns them too).
+SCALAR_FIELDS = ("t", "dt", "tick", "time_begin", "time_end")
 
 #: Fields a user supplies in initial conditions; the rest are derived.
 IC_FIELDS = ("id", "x", "v", "m", "h", "u")
 #: Derived fields, computed by the density and force loops.
 DERIVED_FIELDS = tuple(k for k in PARTICLE_FIELDS if k not in IC_FIELDS)
+
+
+def field_dtype(name: str):
+    """Return the dtype of particle field ``name`` (`FIELD_DTYPES`, else float64)."""
+    return FIELD_DTYPES.get(name, np.float64)
 
 
 class ErrorCode(enum.IntFlag):
@@ -63,6 +77,7 @@ class ErrorCode(enum.IntFlag):
     H_EXCEEDS_SEARCH_RADIUS = 4
     H_UNCONVERGED = 8
     NONFINITE = 16
+    DT_BELOW_MIN = 32
 
 
 def _register(cls, meta: tuple[str, ...]):
@@ -73,12 +88,14 @@ def _register(cls, meta: tuple[str, ...]):
 
 @dataclasses.dataclass(frozen=True)
 class State:
-    """All particles at one synchronised time.
+    """All particles at one time.
 
     Arrays have shape ``(N,)`` or ``(N, 3)`` (see `PARTICLE_FIELDS`); ``t`` and
     ``dt`` are scalars: the time, and the CFL/h-change step the state asks for
-    next (``equations.md`` §5.6, before clamping to ``t_end``). ``error`` is an
-    `ErrorCode` bit mask (int32 scalar).
+    next (``equations.md`` §5.6, before clamping to ``t_end``; with time bins the
+    time to the next tick). ``error`` is an `ErrorCode` bit mask (int32 scalar).
+    ``tick`` (int64 scalar) is the integer time of ``docs/timebins.md`` on the time
+    line ``[time_begin, time_end]`` (NaN until a run with time bins sets it).
     """
 
     id: Any
@@ -101,9 +118,15 @@ class State:
     u_dt: Any
     h_dt: Any
     v_sig: Any
+    v_full: Any
+    u_full: Any
+    time_bin: Any
     t: Any
     dt: Any
     error: Any
+    tick: Any
+    time_begin: Any
+    time_end: Any
 
     @property
     def n(self) -> int:
@@ -115,10 +138,11 @@ class State:
         return dataclasses.replace(self, **changes)
 
     def to_numpy(self) -> dict[str, np.ndarray]:
-        """Return every particle field (and ``t``, ``dt``) as numpy arrays."""
+        """Return every particle field and the scalars (``t``, ``dt``, ``tick``,
+        ``time_begin``, ``time_end``) as numpy arrays."""
         out = {k: np.asarray(getattr(self, k)) for k in PARTICLE_FIELDS}
-        out["t"] = np.asarray(self.t)
-        out["dt"] = np.asarray(self.dt)
+        for k in SCALAR_FIELDS:
+            out[k] = np.asarray(getattr(self, k))
         return out
 
     @classmethod
@@ -136,7 +160,8 @@ class State:
         t : float
             Time of the state.
         **derived : array_like
-            Optional values for derived fields (e.g. ``a_hydro`` for a restart).
+            Optional values for derived fields (e.g. ``a_hydro`` for a restart);
+            ``v_full`` and ``u_full`` default to ``v`` and ``u``, ``time_bin`` to 0.
         """
         x = jnp.asarray(x, dtype=jnp.float64)
         n = x.shape[0]
@@ -150,10 +175,11 @@ class State:
             h=jnp.asarray(h, dtype=jnp.float64),
             u=jnp.asarray(u, dtype=jnp.float64),
         )
+        defaults = {"v_full": fields["v"], "u_full": fields["u"]}
         for name in DERIVED_FIELDS:
             shape = PARTICLE_FIELDS[name][0]
-            default = zeros3 if shape == (3,) else zeros
-            fields[name] = jnp.asarray(derived.pop(name, default), dtype=jnp.float64)
+            default = defaults.get(name, zeros3 if shape == (3,) else zeros)
+            fields[name] = jnp.asarray(derived.pop(name, default), dtype=field_dtype(name))
         if derived:
             raise TypeError(f"unknown field(s): {', '.join(sorted(derived))}")
         return cls(
@@ -161,6 +187,9 @@ class State:
             t=jnp.asarray(t, dtype=jnp.float64),
             dt=jnp.asarray(jnp.inf, dtype=jnp.float64),
             error=jnp.asarray(0, dtype=jnp.int32),
+            tick=jnp.asarray(0, dtype=jnp.int64),
+            time_begin=jnp.asarray(jnp.nan, dtype=jnp.float64),
+            time_end=jnp.asarray(jnp.nan, dtype=jnp.float64),
         )
 
 
@@ -171,8 +200,10 @@ _register(State, meta=())
 class Params:
     """Run parameters (``equations.md`` §0 defaults).
 
-    Float parameters are pytree leaves (differentiable); ``dim``, ``kernel`` and
-    ``max_h_iterations`` are static (changing them recompiles).
+    Float parameters are pytree leaves (differentiable); ``dim``, ``kernel``,
+    ``max_h_iterations``, ``integrator`` and ``limiter`` are static (changing them
+    recompiles). ``integrator`` (``"bins"`` or ``"global"``), ``limiter`` (1 or 0)
+    and ``dt_min`` are the time-bin parameters of ``docs/timebins.md``.
     """
 
     dim: int = 3
@@ -188,6 +219,9 @@ class Params:
     cfl: Any = 0.1
     max_volume_change: Any = 1.4
     dt_max: Any = float("inf")
+    dt_min: Any = 0.0
+    integrator: str = "bins"
+    limiter: int = 1
 
     def replace(self, **changes) -> "Params":
         """Return a copy with the given parameters replaced."""
@@ -209,10 +243,13 @@ class Params:
     def float_names(self) -> tuple[str, ...]:
         """Names of the differentiable float parameters."""
         return ("eta", "h_tolerance", "h_min", "h_max", "gamma", "alpha", "cfl",
-                "max_volume_change", "dt_max")
+                "max_volume_change", "dt_max", "dt_min")
 
 
-_register(Params, meta=("dim", "kernel", "max_h_iterations"))
+#: The integrators (``docs/timebins.md``): SWIFT's time bins, or one global step.
+INTEGRATORS = ("bins", "global")
+
+_register(Params, meta=("dim", "kernel", "max_h_iterations", "integrator", "limiter"))
 
 #: Default of every `Params` field, by name, read from the dataclass: the Python side's
 #: one table of run-parameter defaults (jaxsph.cases' GAMMA, ETA, CFL, ALPHA come from
