@@ -13,6 +13,7 @@ import jax
 import numpy as np
 
 from jaxsph.oracle.kernels import KERNELS, kernel_gamma
+from jaxsph.oracle.state import INTEGRATORS
 
 _AXES = ("x", "y", "z")
 _FIX_DTYPE = ("convert with np.asarray(..., dtype=np.float64) and enable 64-bit JAX "
@@ -258,6 +259,8 @@ PARAM_RULES: dict[str, tuple[str, float, bool, bool]] = {
     "cfl": ("float", 0.0, False, False),
     "max_volume_change": ("float", 1.0, False, False),
     "dt_max": ("float", 0.0, False, True),
+    "dt_min": ("float", 0.0, True, False),
+    "limiter": ("int", 0, True, False),
 }
 
 
@@ -306,11 +309,21 @@ def check_params(values: dict) -> dict:
             out[name] = tuple(float(b) for b in check_box(value))
         elif name == "kernel":
             out[name] = check_kernel(value)
+        elif name == "integrator":
+            if value not in INTEGRATORS:
+                raise InputError(f"integrator is {value!r}, must be one of "
+                                 f"{', '.join(INTEGRATORS)}", field=name)
+            out[name] = value
         elif name in PARAM_RULES:
             out[name] = check_param(name, value)
         else:
             raise InputError(f"unknown parameter {name!r}; known: dim, box, kernel, "
-                             f"{', '.join(PARAM_RULES)}", field=name)
+                             f"integrator, {', '.join(PARAM_RULES)}", field=name)
+    if out.get("limiter", 0) > 1:
+        raise InputError(f"limiter is {out['limiter']}, must be 0 or 1", field="limiter")
+    if "dt_min" in out and "dt_max" in out and not out["dt_min"] <= out["dt_max"]:
+        raise InputError(f"dt_min, dt_max are {out['dt_min']!r}, {out['dt_max']!r}: "
+                         "need dt_min <= dt_max", field="dt_min")
     if "h_min" in out and "h_max" in out and not out["h_min"] < out["h_max"]:
         raise InputError(f"h_min, h_max are {out['h_min']!r}, {out['h_max']!r}: "
                          "need 0 <= h_min < h_max", field="h_min")

@@ -20,6 +20,7 @@ differentiation, as a fixed dt is.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Callable, NamedTuple
 
@@ -212,20 +213,21 @@ def kick2(state: State, half: Half, params: Params, dt) -> State:
                          v_sig=jnp.maximum(state.v_sig, 2.0 * c), t=state.t + dt)
 
 
-def timestep(state: State, params: Params):
-    """Global time step the state asks for next (conventions.md "Time step").
+def particle_timestep(state: State, params: Params):
+    """Time step each particle asks for, before ``dt_max`` (conventions.md "Time step").
 
     Parameters
     ----------
     state : State
         State with ``h``, ``v_sig`` and ``h_dt``.
     params : Params
-        ``cfl``, ``max_volume_change``, ``dt_max``.
+        ``cfl``, ``max_volume_change``.
 
     Returns
     -------
-    float scalar
-        ``min(min_i 2 gamma_K cfl h_i / v_sig_i, min_i |log(mvc)/d h_i/h_dt_i|, dt_max)``.
+    array, shape (N,)
+        ``min(2 gamma_K cfl h_i / v_sig_i, |log(mvc)/d h_i/h_dt_i|)`` (a term is
+        inf where its denominator is 0).
     """
     gamma_k = kernels.kernel_gamma(params.dim, params.kernel)
     inf = jnp.inf
@@ -235,7 +237,18 @@ def timestep(state: State, params: Params):
     nz = state.h_dt != 0
     dt_h = jnp.where(nz, jnp.abs(jnp.log(params.max_volume_change) / params.dim * state.h /
                                  jnp.where(nz, state.h_dt, 1.0)), inf)
-    return jnp.minimum(jnp.minimum(jnp.min(dt_cfl), jnp.min(dt_h)),
+    return jnp.minimum(dt_cfl, dt_h)
+
+
+def timestep(state: State, params: Params):
+    """Global time step the state asks for next (conventions.md "Time step").
+
+    Returns
+    -------
+    float scalar
+        ``min(min_i particle_timestep_i, dt_max)``.
+    """
+    return jnp.minimum(jnp.min(particle_timestep(state, params)),
                        jnp.asarray(params.dt_max, jnp.float64))
 
 
@@ -247,8 +260,35 @@ def _tables_and_h(state: State, params: Params, grid: cells.CellGrid, h_search):
     return nb, pairs, h, info, s
 
 
-def derivatives(state: State, params: Params, grid: cells.CellGrid):
-    """Loops 1 and 2 at fixed capacity: h solve, density, prepare force, force, end force.
+class Loop1(NamedTuple):
+    """The neighbour tables and h solve of a step (`solve_density`), for the loops after it.
+
+    Attributes
+    ----------
+    nb : cells.Neighbours
+        Tables (cell-sorted order ``nb.order``).
+    pairs : Pairs
+        Their pair geometry.
+    h : array, shape (N,)
+        Solved smoothing lengths (sorted order).
+    info : ghost.SolveInfo
+        The h solve's diagnostics.
+    s : array, shape (N,)
+        Search radii (the state's order).
+    again : bool scalar
+        Whether the tables were rebuilt inside the call.
+    """
+
+    nb: cells.Neighbours
+    pairs: object
+    h: jax.Array
+    info: ghost.SolveInfo
+    s: jax.Array
+    again: jax.Array
+
+
+def solve_density(state: State, params: Params, grid: cells.CellGrid) -> Loop1:
+    """Neighbour tables and the ghost's h solve, from the first guess ``state.h``.
 
     If the h solve outran its search radius (``gamma_K h > S`` at some iterate),
     the tables are rebuilt once inside the call with search radii from the
@@ -257,6 +297,39 @@ def derivatives(state: State, params: Params, grid: cells.CellGrid):
     capacity overflow: an h solve on truncated tables may reach any h, and a
     table sized for it would be meaningless; the driver repairs the overflow and
     redoes the call.
+    """
+    first = _tables_and_h(state, params, grid, state.h)
+
+    def rebuild(_):
+        reached = unpermute(first[3].h_reached, first[0].order)
+        return _tables_and_h(state, params, grid, jnp.maximum(state.h, reached))
+
+    complete = (first[0].error & OVERFLOW_ERRORS) == 0
+    again = (first[3].h_ratio > 1.0) & complete
+    nb, pairs, h, info, s = jax.lax.cond(again, rebuild, lambda _: first, None)
+    return Loop1(nb, pairs, h, info, s, again)
+
+
+def nonfinite_error(out: dict, names=("rho", "a_hydro", "u_dt", "h")):
+    """``ErrorCode.NONFINITE`` where one of the fields ``names`` of ``out`` is not finite."""
+    finite = functools.reduce(jnp.logical_and, [jnp.all(jnp.isfinite(out[k])) for k in names])
+    return jnp.where(finite, 0, ErrorCode.NONFINITE)
+
+
+def loop_diag(loop: Loop1, err, unconverged) -> StepDiag:
+    """The `StepDiag` of one call's tables and h solve, with error bits ``err``."""
+    nb, info = loop.nb, loop.info
+    return StepDiag(error=jnp.asarray(err, jnp.int32), level_count=nb.level_count,
+                    max_home=nb.max_home, max_cum=nb.max_cum, max_count=nb.max_count,
+                    h_ratio=info.h_ratio, iterations=info.iterations,
+                    rebuilds=loop.again.astype(jnp.int32), s_max=jnp.max(loop.s),
+                    unconverged=unconverged)
+
+
+def derivatives(state: State, params: Params, grid: cells.CellGrid):
+    """Loops 1 and 2 at fixed capacity: h solve, density, prepare force, force, end force.
+
+    The tables and h solve are `solve_density`'s.
 
     Parameters
     ----------
@@ -276,30 +349,17 @@ def derivatives(state: State, params: Params, grid: cells.CellGrid):
     diag : StepDiag
         Capacity and solve diagnostics.
     """
-    first = _tables_and_h(state, params, grid, state.h)
-
-    def rebuild(_):
-        reached = unpermute(first[3].h_reached, first[0].order)
-        return _tables_and_h(state, params, grid, jnp.maximum(state.h, reached))
-
-    complete = (first[0].error & OVERFLOW_ERRORS) == 0
-    again = (first[3].h_ratio > 1.0) & complete
-    nb, pairs, h, info, s = jax.lax.cond(again, rebuild, lambda _: first, None)
+    loop = solve_density(state, params, grid)
+    nb, pairs, h, info = loop.nb, loop.pairs, loop.h, loop.info
     o = nb.order
     v, m, u = state.v[o], state.m[o], state.u[o]
     parts = ghost.ghost(pairs, h, m, v, u, params)
     frc = force_loop(pairs, v, {"h": h, "m": m, **{k: parts[k] for k in FORCE_FIELDS[2:]}},
                      params.dim, params.kernel)
     out = {k: unpermute(a, o) for k, a in dict(h=h, **parts, **frc).items()}
-    err = nb.error | info.error | ghost.box_fit_error(h, params)
-    finite = jnp.all(jnp.isfinite(out["rho"])) & jnp.all(jnp.isfinite(out["a_hydro"])) & \
-        jnp.all(jnp.isfinite(out["u_dt"])) & jnp.all(jnp.isfinite(out["h"]))
-    err = err | jnp.where(finite, 0, ErrorCode.NONFINITE)
+    err = nb.error | info.error | ghost.box_fit_error(h, params) | nonfinite_error(out)
     err = jnp.asarray(err, jnp.int32)
-    diag = StepDiag(error=err, level_count=nb.level_count, max_home=nb.max_home,
-                    max_cum=nb.max_cum, max_count=nb.max_count, h_ratio=info.h_ratio,
-                    iterations=info.iterations, rebuilds=again.astype(jnp.int32),
-                    s_max=jnp.max(s), unconverged=unpermute(~info.converged, o))
+    diag = loop_diag(loop, err, unpermute(~info.converged, o))
     return state.replace(**out, error=state.error | err), diag
 
 
