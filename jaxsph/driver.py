@@ -29,7 +29,7 @@ import numpy as np
 
 from jaxsph import capacities, checks
 from jaxsph.compilation import release_compiled_programs, sized_jit
-from jaxsph.oracle import cells, integrate, kernels
+from jaxsph.oracle import bins, cells, integrate, kernels, timeline
 from jaxsph.oracle.integrate import (
     CAPACITY_ERRORS,
     OVERFLOW_ERRORS,
@@ -240,6 +240,8 @@ def check_errors(state: State, diag: StepDiag | None = None, params: Params | No
                 raise RuntimeError(f"{name} of particle {ids[i]} is not finite "
                                    f"({arr[i].tolist()}) at t = {float(_host(state.t))}")
         raise RuntimeError("non-finite values (ErrorCode.NONFINITE)")
+    if err & ErrorCode.DT_BELOW_MIN and params is not None:
+        raise_dt_below_min(state, params)
     if err & ErrorCode.H_EXCEEDS_SEARCH_RADIUS and params is not None:
         h = _host(state.h)
         gamma_k = kernels.kernel_gamma(params.dim, params.kernel)
@@ -253,6 +255,30 @@ def check_errors(state: State, diag: StepDiag | None = None, params: Params | No
     names = [e.name for e in ErrorCode if e and err & e]
     raise RuntimeError(f"neighbour search failed ({', '.join(names)}); the driver could not "
                        "repair it by reallocating")
+
+
+def raise_dt_below_min(state: State, params: Params):
+    """Raise for the first particle whose new step fails ``dt_min`` or the time line.
+
+    ``state`` is the state after the force loop and kick2 of the failed step
+    (`bins.BinPhases.kick2`), on which the step rule is evaluated again.
+    """
+    n = _host(state.tick)
+    dt = _host(jnp.minimum(integrate.particle_timestep(state, params),
+                           jnp.asarray(params.dt_max, jnp.float64)))
+    active = _host(bins.active_mask(state))
+    tau = float(_host(bins.tau_of(state)))
+    ids = _host(state.id)
+    smallest = 4 * tau
+    bad = active & ((dt < float(params.dt_min)) | (dt < smallest))
+    if not bad.any():
+        raise ValueError(f"a time step at tick {int(n)} is below dt_min = "
+                         f"{checks.fmt(float(params.dt_min))} or the time line's smallest step")
+    i = int(np.flatnonzero(bad)[0])
+    bound = (f"dt_min = {checks.fmt(float(params.dt_min))}" if dt[i] < float(params.dt_min)
+             else f"the smallest step of the time line (4 ticks = {checks.fmt(smallest)})")
+    raise ValueError(f"time step of particle {int(ids[i])} is {checks.fmt(float(dt[i]))} at "
+                     f"t = {checks.fmt(float(_host(state.t)))}, below {bound}")
 
 
 def repairable(err: int, diag: StepDiag, grid: cells.CellGrid, params: Params) -> bool:
@@ -349,9 +375,9 @@ def _run_chunk(state, params, t_end, dt, max_steps, grid, chunk_steps, record=()
     step's values (an h solved on truncated tables) never feed later steps or
     the capacities measured from their reports.
 
-    With ``record`` (state field names), also every step's values of those fields,
-    its ``t`` and its step size ``step_dt``, stacked along a leading axis of length
-    ``chunk_steps`` (rows from ``k`` on are not steps taken).
+    Every step's ``t`` and step size ``step_dt`` are recorded, with ``record``
+    (state field names) also its values of those fields, stacked along a leading
+    axis of length ``chunk_steps`` (rows from ``k`` on are not steps taken).
     """
     def cond(carry):
         st, dg, k, _ = carry
@@ -366,11 +392,9 @@ def _run_chunk(state, params, t_end, dt, max_steps, grid, chunk_steps, record=()
         new = taken_if(ok, new, st)
         return new, dg.merge(d), k + ok.astype(jnp.int32), rec
 
-    rec = {}
-    if record:
-        rec = {f: jnp.zeros((chunk_steps,) + jnp.shape(getattr(state, f)),
-                            jnp.result_type(getattr(state, f))) for f in record}
-        rec["t"] = rec["step_dt"] = jnp.zeros((chunk_steps,), jnp.float64)
+    rec = {f: jnp.zeros((chunk_steps,) + jnp.shape(getattr(state, f)),
+                        jnp.result_type(getattr(state, f))) for f in record}
+    rec["t"] = rec["step_dt"] = jnp.zeros((chunk_steps,), jnp.float64)
     init = (state, StepDiag.zero(state.x.shape[0], grid.n_levels), jnp.asarray(0, jnp.int32),
             rec)
     return jax.lax.while_loop(cond, body, init)
@@ -497,6 +521,11 @@ class RunInfo(NamedTuple):
     records : dict of ndarray, optional
         With ``record``, in a callback: the chunk's steps, ``records[field][j]``
         after its j-th step (also ``t`` and the step size ``step_dt``).
+    log : list of StepLogRow
+        One row per step of the run so far (`STEP_LOG_COLUMNS`: the step log of
+        ``jaxsph run --log``).
+    bin_histogram : ndarray of int, optional
+        With time bins: particles per bin (0 .. MAX_BIN) now.
     """
 
     steps: int
@@ -504,6 +533,36 @@ class RunInfo(NamedTuple):
     grid: cells.CellGrid
     redos: int
     records: dict | None = None
+    log: list = []
+    bin_histogram: np.ndarray | None = None
+
+
+#: The columns of the step log (``docs/timebins.md``, ``--log FILE``), as SWIFT's
+#: ``timesteps.txt`` lists them: step, time after it, its size, the smallest and
+#: largest active bin, active particles, limiter wake-ups.
+STEP_LOG_COLUMNS = ("step", "time", "dt", "bin_min", "bin_max", "updates", "wakeups")
+
+
+class StepLogRow(NamedTuple):
+    """One step of the step log (`STEP_LOG_COLUMNS`)."""
+
+    step: int
+    time: float
+    dt: float
+    bin_min: int
+    bin_max: int
+    updates: int
+    wakeups: int
+
+    def line(self) -> str:
+        """The row as the log file writes it (the C engine's format)."""
+        return (f"{self.step:d} {self.time!r} {self.dt!r} {self.bin_min:d} {self.bin_max:d} "
+                f"{self.updates:d} {self.wakeups:d}")
+
+
+def step_log_header() -> str:
+    """The first line of a step log."""
+    return "# " + " ".join(STEP_LOG_COLUMNS)
 
 
 def run(state: State, params: Params, t_end: float = np.inf, *, max_steps: int | None = None,
@@ -549,14 +608,21 @@ def run(state: State, params: Params, t_end: float = np.inf, *, max_steps: int |
         Steps taken, time, the capacities it ended with, reallocations.
     """
     t_end = float(t_end)
+    check_input(state, params, values=True)
+    if params.integrator == "bins":
+        if dt is not None:
+            raise checks.InputError(f"a fixed dt ({checks.fmt(dt)}) needs integrator = global "
+                                    "(--set integrator=global); with time bins each particle "
+                                    "takes its own step", field="dt")
+        return _run_bins(state, params, t_end, max_steps=max_steps, callback=callback,
+                         grid=grid, chunk_steps=chunk_steps, record=record)
     if max_steps is None and not np.isfinite(t_end):
         raise ValueError("give a finite t_end or max_steps")
-    check_input(state, params, values=True)
     if not np.isfinite(float(_host(state.dt))):
         state = initialise(state, params, grid)
     record = tuple(record)
     dt_ = jnp.asarray(jnp.nan if dt is None else dt, jnp.float64)
-    steps, redos, tries = 0, 0, 0
+    steps, redos, tries, log, n = 0, 0, 0, [], state.n
     limit = np.iinfo(np.int32).max if max_steps is None else int(max_steps)
     t_end_ = jnp.asarray(t_end, jnp.float64)
     while float(_host(state.t)) < t_end and steps < limit:
@@ -566,6 +632,7 @@ def run(state: State, params: Params, t_end: float = np.inf, *, max_steps: int |
         new, diag, k, rec = _run_chunk(state, params, t_end_, dt_, left, grid,
                                        int(chunk_steps), record)
         k = int(k)
+        rec_t, rec_dt = rec["t"], rec["step_dt"]
         err = int(_host(diag.error))
         if err:      # the chunk stopped before its failed step: repair, go on from there
             tries = 1 if k else tries + 1
@@ -580,11 +647,175 @@ def run(state: State, params: Params, t_end: float = np.inf, *, max_steps: int |
         else:
             tries = 0
         state = new
+        if k:
+            t_rec, dt_rec = np.asarray(rec_t)[:k], np.asarray(rec_dt)[:k]
+            log += [StepLogRow(steps + j + 1, float(t_rec[j]), float(dt_rec[j]), 0, 0, n, 0)
+                    for j in range(k)]
         steps += k
         if callback is not None and k:
             records = {f: np.asarray(a)[:int(k)] for f, a in rec.items()} if record else None
             info = RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
-                           records=records)
+                           records=records, log=log)
             if callback(state, info) is False:
                 break
-    return state, RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos)
+    return state, RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
+                          log=log)
+
+
+# ---------------------------------------------------------------------------
+# Runs with time bins (docs/timebins.md)
+
+start_up_jit = sized_jit(bins.start_up, static_argnames=("grid",))
+bins_step_jit = sized_jit(bins.step, static_argnames=("grid",))
+drift_to_jit = sized_jit(bins.drift_to)
+
+
+def _bins_step_phases(state, params, grid):
+    return bins.step_phases(state, params, grid)[0].kick2
+
+
+_bins_failed_jit = sized_jit(_bins_step_phases, static_argnames=("grid",))
+
+
+def has_time_line(state: State) -> bool:
+    """Whether the state carries a time line and its bins (a run with bins has begun)."""
+    tb, te = float(_host(state.time_begin)), float(_host(state.time_end))
+    return bool(np.isfinite(tb) and np.isfinite(te) and np.all(_host(state.time_bin) > 0))
+
+
+def start_bins(state: State, params: Params, t_end: float,
+               grid: cells.CellGrid | None = None) -> tuple[State, cells.CellGrid]:
+    """Lay the time line ``[state.t, t_end]`` and run the start-up (``timebins.md`` §6).
+
+    Returns
+    -------
+    state : State
+        At tick 0 with every particle in its first bin, kick1 applied.
+    grid : cells.CellGrid
+        The capacities used.
+    """
+    t0 = float(_host(state.t))
+    if not (np.isfinite(t_end) and t_end > t0):
+        raise checks.InputError(f"t_end is {checks.fmt(t_end)}: time bins need a finite end "
+                                f"time after the start {checks.fmt(t0)} (it fixes the time "
+                                "line)", field="t_end")
+    check_input(state, params, values=True)
+    state = state.replace(error=jnp.zeros_like(state.error),
+                          time_begin=jnp.asarray(t0, jnp.float64),
+                          time_end=jnp.asarray(t_end, jnp.float64))
+    new, _diag, grid = drive(lambda g: start_up_jit(state, params, g)[:2], state, params, grid)
+    return new, grid
+
+
+@sized_jit(static_argnames=("grid", "chunk_steps", "record"))
+def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=()):
+    """Up to ``min(chunk_steps, max_steps)`` steps with bins while the next tick <= n_out.
+
+    As `_run_chunk`: stops before the first step whose error bits are set. Records
+    per step ``t``, ``step_dt``, the ticks and the active and woken counts (the step
+    log), and the ``record`` fields.
+    """
+    def cond(carry):
+        st, dg, k, _ = carry
+        return ((k < chunk_steps) & (k < max_steps) & (dg.error == 0) &
+                (timeline.next_tick(st.tick, st.time_bin) <= n_out))
+
+    def body(carry):
+        st, dg, k, rec = carry
+        new, d, info = bins.step(st, params, grid)
+        row = {**{f: getattr(new, f) for f in record}, "t": new.t,
+               "step_dt": new.t - st.t, "tick": info.tick,
+               "updates": info.updates, "wakeups": info.wakeups}
+        rec = {f: buf.at[k].set(row[f]) for f, buf in rec.items()}
+        ok = d.error == 0
+        new = taken_if(ok, new, st)
+        return new, dg.merge(d), k + ok.astype(jnp.int32), rec
+
+    rec = {f: jnp.zeros((chunk_steps,) + jnp.shape(getattr(state, f)),
+                        jnp.result_type(getattr(state, f))) for f in record}
+    rec["t"] = rec["step_dt"] = jnp.zeros((chunk_steps,), jnp.float64)
+    rec["tick"] = jnp.zeros((chunk_steps,), jnp.int64)
+    rec["updates"] = rec["wakeups"] = jnp.zeros((chunk_steps,), jnp.int32)
+    init = (state, StepDiag.zero(state.x.shape[0], grid.n_levels), jnp.asarray(0, jnp.int32),
+            rec)
+    return jax.lax.while_loop(cond, body, init)
+
+
+def _log_rows(rec: dict, k: int, first: int, prev_step_tick: int, tau: float) -> list:
+    """Step-log rows of a chunk's first ``k`` recorded steps, numbered from ``first``.
+
+    ``dt`` and ``bin_min`` are measured from the previous *step's* tick (an output
+    drift in between does not count), as SWIFT's ``timesteps.txt``.
+    """
+    r = {f: np.asarray(rec[f])[:k] for f in ("t", "tick", "updates", "wakeups")}
+    prev = np.concatenate([[prev_step_tick], r["tick"][:-1]]).astype(np.int64)
+    lo = np.asarray(_host(timeline.max_active_bin(r["tick"] - prev)))
+    hi = np.asarray(_host(timeline.max_active_bin(r["tick"])))
+    dts = (r["tick"] - prev).astype(np.float64) * tau
+    return [StepLogRow(first + j, float(r["t"][j]), float(dts[j]), int(lo[j]), int(hi[j]),
+                       int(r["updates"][j]), int(r["wakeups"][j])) for j in range(k)]
+
+
+def _run_bins(state: State, params: Params, t_end: float, *, max_steps, callback, grid,
+              chunk_steps, record):
+    """`run` with time bins: start-up if needed, steps up to the tick of t_end, output drift.
+
+    A state without a time line gets ``[state.t, t_end]`` and the start-up; one
+    with a time line continues on it (t_end, inf: its end). The run stops after
+    the last step whose tick is <= the tick of t_end (``timebins.md`` §7) and
+    drifts every particle to that tick, unless ``max_steps`` stopped it first.
+    """
+    record = tuple(record)
+    if not has_time_line(state):
+        state, grid = start_bins(state, params, t_end, grid)
+    te = float(_host(state.time_end))
+    if not np.isfinite(t_end):
+        t_end = te
+    if t_end > te:
+        raise checks.InputError(f"t_end is {checks.fmt(t_end)}, beyond the end of the state's "
+                                f"time line ({checks.fmt(te)})", field="t_end")
+    n_out = timeline.output_tick(jnp.float64(t_end), state.time_begin, state.time_end)
+    if int(_host(n_out)) < int(_host(state.tick)):
+        raise checks.InputError(f"t_end is {checks.fmt(t_end)}, before the state's time "
+                                f"{checks.fmt(float(_host(state.t)))}", field="t_end")
+    limit = np.iinfo(np.int32).max if max_steps is None else int(max_steps)
+    steps, redos, tries, log = 0, 0, 0, []
+    stopped = False
+    prev_step_tick = int(_host(state.tick))
+    tau = float(_host(bins.tau_of(state)))
+    while steps < limit and int(_host(timeline.next_tick(state.tick, state.time_bin))) <= \
+            int(_host(n_out)):
+        if grid is None:
+            grid = allocate(state, params)
+        new, diag, k, rec = _run_bins_chunk(state, params, n_out,
+                                            jnp.asarray(limit - steps, jnp.int32), grid,
+                                            int(chunk_steps), record)
+        k = int(k)
+        err = int(_host(diag.error))
+        if err:
+            tries = 1 if k else tries + 1
+            if not repairable(err, diag, grid, params) or tries > MAX_REDO:
+                failed = _bins_failed_jit(new, params, grid)
+                check_errors(failed.replace(error=failed.error | diag.error), diag, params)
+            redos += 1
+            grid = allocate(new, params, previous=grid, diag=diag)
+            release_compiled_programs()
+        else:
+            tries = 0
+        state = new
+        log += _log_rows(rec, k, steps + 1, prev_step_tick, tau)
+        if k:
+            prev_step_tick = int(np.asarray(rec["tick"])[k - 1])
+        steps += k
+        if callback is not None and k:
+            records = {f: np.asarray(a)[:k] for f, a in rec.items()} if record else None
+            info = RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
+                           records=records, log=log,
+                           bin_histogram=np.asarray(bins.bin_histogram(state.time_bin)))
+            if callback(state, info) is False:
+                stopped = True
+                break
+    if not stopped and steps < limit and int(_host(state.tick)) < int(_host(n_out)):
+        state = drift_to_jit(state, params, n_out)
+    return state, RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
+                          log=log, bin_histogram=np.asarray(bins.bin_histogram(state.time_bin)))
