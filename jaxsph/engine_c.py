@@ -49,10 +49,14 @@ from jaxsph.refsph_lib import (  # noqa: F401  (the binding's public names, as b
 MODES = {"symmetric": 0, "deterministic": 1}
 #: Kernels by name (refsph.h enum refsph_kernel; jaxsph.oracle.state.KERNELS spelling).
 KERNELS = {"cubic_spline": 0, "wendland_c2": 1}
-#: Particle fields the engine stores (conventions.md spelling) and their components.
+#: Integrators by name (refsph.h enum refsph_integrator; jaxsph.oracle.state.INTEGRATORS).
+INTEGRATORS = {"global": 0, "bins": 1}
+#: Particle fields the engine stores (conventions.md spelling). ``v`` and ``u`` are the
+#: predicted values, ``v_full`` and ``u_full`` the full-step ones (docs/timebins.md);
+#: ``time_bin`` comes back as int32.
 FIELDS = ("id", "x", "v", "m", "h", "u", "rho", "rho_dh", "wcount", "wcount_dh", "div_v",
           "rot_v", "pressure", "soundspeed", "f_gradh", "balsara", "a_hydro", "u_dt", "h_dt",
-          "v_sig")
+          "v_sig", "v_full", "u_full", "time_bin")
 
 def _raise(code: int, message: str) -> None:
     """Raise the Python exception of a C status code."""
@@ -134,6 +138,11 @@ class Engine:
         kernel = _get(params, "kernel", "cubic_spline")
         if kernel not in KERNELS:
             raise ValueError(f"kernel is {kernel!r}, must be one of {', '.join(KERNELS)}")
+        # A parameter set without an integrator (a mapping of older runs) is global.
+        integrator = _get(params, "integrator", "global")
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator is {integrator!r}, must be one of "
+                             f"{', '.join(INTEGRATORS)}")
         p = refsph_lib.Params()
         lib.refsph_params_default(ctypes.byref(p))
         p.dim = int(_get(params, "dim", 3))
@@ -144,9 +153,11 @@ class Engine:
             p.box[k] = float(box[k])
         p.kernel = KERNELS[kernel]
         for name in ("eta", "h_tolerance", "h_min", "h_max", "gamma", "alpha", "cfl",
-                     "max_volume_change", "dt_max"):
+                     "max_volume_change", "dt_max", "dt_min"):
             setattr(p, name, float(_get(params, name, getattr(p, name))))
         p.max_h_iterations = int(_get(params, "max_h_iterations", p.max_h_iterations))
+        p.integrator = INTEGRATORS[integrator]
+        p.limiter = int(_get(params, "limiter", p.limiter))
         p.threads = int(threads)
         p.mode = MODES[mode]
         p.chaos = int(bool(chaos))
@@ -154,6 +165,7 @@ class Engine:
         p.max_parts_per_cell = int(max_parts_per_cell)
         p.task_dump = int(bool(task_dump))
         self.threads, self.mode, self.n = int(threads), mode, n
+        self.integrator = integrator
         self._params_obj = params
         err = ctypes.create_string_buffer(512)
         code = lib.refsph_engine_create(
@@ -226,7 +238,10 @@ class Engine:
         self._check(self._lib.refsph_engine_initialise(self._handle()))
 
     def step(self, dt: float | None = None) -> None:
-        """One KDK step of ``dt`` (None: the CFL step the state asks for)."""
+        """One KDK step of ``dt`` (None: the CFL step the state asks for).
+
+        With ``integrator = bins``: one step at `next_tick` (``dt`` must be None).
+        """
         self._check(self._lib.refsph_engine_step(self._handle(), 0.0 if dt is None else float(dt)))
 
     def kick1(self, dt: float) -> None:
@@ -252,6 +267,34 @@ class Engine:
     def timestep(self) -> None:
         """Recompute the time step the state asks for."""
         self._check(self._lib.refsph_engine_timestep(self._handle()))
+
+    def drift_to(self, tick: int) -> None:
+        """Bins: drift every particle to ``tick`` (a step's phase 1, or an output drift)."""
+        self._check(self._lib.refsph_engine_drift_to(self._handle(), int(tick)))
+
+    # -- the integer time line (bins) --------------------------------------------------
+    def set_timeline(self, time_begin: float, time_end: float, tick: int = 0) -> None:
+        """Set the time line ``[time_begin, time_end]`` of 2^57 ticks and the current tick."""
+        self._check(self._lib.refsph_engine_set_timeline(self._handle(), float(time_begin),
+                                                         float(time_end), int(tick)))
+
+    @property
+    def tick(self) -> int:
+        """Current tick of the time line."""
+        return int(self._lib.refsph_engine_tick(self._handle()))
+
+    @property
+    def next_tick(self) -> int:
+        """Tick of the next step: the smallest end of the particles' steps."""
+        return int(self._lib.refsph_engine_next_tick(self._handle()))
+
+    @property
+    def timeline(self) -> tuple[float, float]:
+        """``(time_begin, time_end)`` of the time line (NaN, NaN before `set_timeline`)."""
+        tb, te = ctypes.c_double(), ctypes.c_double()
+        self._check(self._lib.refsph_engine_timeline(self._handle(), ctypes.byref(tb),
+                                                     ctypes.byref(te)))
+        return float(tb.value), float(te.value)
 
     @property
     def time(self) -> float:
@@ -281,7 +324,9 @@ class Engine:
             raise ValueError(f"unknown field {name!r}, must be one of {', '.join(FIELDS)}")
         out = np.empty((self.n, 3) if comps == 3 else (self.n,), dtype=np.float64)
         self._check(self._lib.refsph_engine_get_field(self._handle(), name.encode(), _ptr(out)))
-        return out.astype(np.int64) if name == "id" else out
+        if name == "id":
+            return out.astype(np.int64)
+        return out.astype(np.int32) if name == "time_bin" else out
 
     def set(self, name: str, values) -> None:
         """Overwrite particle field ``name`` (validated as at creation)."""
@@ -292,10 +337,14 @@ class Engine:
         self._check(self._lib.refsph_engine_set_field(self._handle(), name.encode(), _ptr(arr)))
 
     def fields(self) -> dict[str, np.ndarray]:
-        """Every particle field plus ``t`` and ``dt``, as numpy arrays."""
+        """Every particle field plus ``t``, ``dt``, ``tick``, ``time_begin`` and ``time_end``."""
         out = {name: self.get(name) for name in FIELDS}
         out["t"] = np.asarray(self.time)
         out["dt"] = np.asarray(self.dt)
+        out["tick"] = np.asarray(self.tick, dtype=np.int64)
+        tb, te = self.timeline
+        out["time_begin"] = np.asarray(tb)
+        out["time_end"] = np.asarray(te)
         return out
 
     def state(self):
@@ -303,12 +352,14 @@ class Engine:
         from jaxsph.oracle.state import DERIVED_FIELDS, State
 
         f = self.fields()
-        derived = {k: f[k] for k in DERIVED_FIELDS}
+        derived = {k: f[k] for k in DERIVED_FIELDS if k in f}
         st = State.from_arrays(f["x"], f["v"], f["m"], f["h"], f["u"], id=f["id"], t=f["t"],
                                **derived)
         import jax.numpy as jnp
 
-        return st.replace(dt=jnp.asarray(f["dt"], dtype=jnp.float64))
+        extra = {k: jnp.asarray(f[k]) for k in ("tick", "time_begin", "time_end")
+                 if hasattr(st, k)}
+        return st.replace(dt=jnp.asarray(f["dt"], dtype=jnp.float64), **extra)
 
     def set_state(self, state) -> None:
         """Give the engine every field of ``state`` (and t, dt), e.g. for lockstep checks.
@@ -323,6 +374,15 @@ class Engine:
             val = _get(state, name, None)
             if val is not None:
                 self.set(name, np.asarray(val))
+        # A synchronised state without the full-step values: they are the predicted ones.
+        for full, pred in (("v_full", "v"), ("u_full", "u")):
+            if _get(state, full, None) is None and _get(state, pred, None) is not None:
+                self.set(full, np.asarray(_get(state, pred, None)))
+        tb, te = _get(state, "time_begin", None), _get(state, "time_end", None)
+        if tb is not None and te is not None and np.isfinite(np.asarray(tb)) and \
+                np.isfinite(np.asarray(te)):
+            self.set_timeline(float(np.asarray(tb)), float(np.asarray(te)),
+                              int(np.asarray(_get(state, "tick", 0))))
         t = _get(state, "t", None)
         if t is not None:
             self.set_time(float(np.asarray(t)))
@@ -341,7 +401,9 @@ class Engine:
         dict
             ``wall``, ``tasked``, ``untasked``, ``sched_overhead`` (s), ``busy`` (s per
             thread), ``threads``, ``ntasks``, ``ntasks_by_type`` (name → count),
-            ``rebuilt``, ``h_iterations``.
+            ``rebuilt``, ``h_iterations``; ``nactive`` (particles updated), ``nwoken``
+            (limiter wake-ups), ``bin_min``, ``bin_max`` (smallest and largest active
+            bin; 0 in global mode) and ``bin_count`` (particles per bin 0 .. 56).
         """
         s = refsph_lib.MIRRORS["refsph_step_stats"]()  # made when the library loaded
         self._check(self._lib.refsph_engine_stats(self._handle(), ctypes.byref(s)))
@@ -352,6 +414,8 @@ class Engine:
             "threads": s.threads, "ntasks": s.ntasks,
             "ntasks_by_type": {names[t]: s.ntasks_by_type[t] for t in range(len(names))},
             "rebuilt": bool(s.rebuilt), "h_iterations": s.h_iterations,
+            "nactive": int(s.nactive), "nwoken": int(s.nwoken), "bin_min": s.bin_min,
+            "bin_max": s.bin_max, "bin_count": [int(c) for c in s.bin_count],
         }
 
     def task_dump(self) -> np.ndarray:

@@ -56,7 +56,8 @@ class Params(ctypes.Structure):
                 ("max_volume_change", ctypes.c_double), ("dt_max", ctypes.c_double),
                 ("threads", ctypes.c_int), ("mode", ctypes.c_int), ("chaos", ctypes.c_int),
                 ("chaos_seed", ctypes.c_uint64), ("max_parts_per_cell", ctypes.c_int),
-                ("task_dump", ctypes.c_int)]
+                ("task_dump", ctypes.c_int), ("integrator", ctypes.c_int),
+                ("limiter", ctypes.c_int), ("dt_min", ctypes.c_double)]
 
 
 class TaskRecord(ctypes.Structure):
@@ -67,13 +68,20 @@ class TaskRecord(ctypes.Structure):
                 ("tic", ctypes.c_double), ("toc", ctypes.c_double)]
 
 
+#: Number of time bins counted in ``refsph_step_stats.bin_count`` (REFSPH_NUM_BINS: 0 .. 56).
+NUM_BINS = 57
+
+
 def _stats_type(max_threads: int, max_task_types: int) -> type:
     """Make the mirror of ``struct refsph_step_stats`` for the library's array lengths."""
     fields = [("wall", ctypes.c_double), ("tasked", ctypes.c_double),
               ("untasked", ctypes.c_double), ("sched_overhead", ctypes.c_double),
               ("busy", ctypes.c_double * max_threads), ("threads", ctypes.c_int),
               ("ntasks", ctypes.c_int), ("ntasks_by_type", ctypes.c_int * max_task_types),
-              ("rebuilt", ctypes.c_int), ("h_iterations", ctypes.c_int)]
+              ("rebuilt", ctypes.c_int), ("h_iterations", ctypes.c_int),
+              ("nactive", ctypes.c_int64), ("nwoken", ctypes.c_int64),
+              ("bin_min", ctypes.c_int), ("bin_max", ctypes.c_int),
+              ("bin_count", ctypes.c_int64 * NUM_BINS)]
     return type("_Stats", (ctypes.Structure,), {"_fields_": fields})
 
 
@@ -306,6 +314,16 @@ def load() -> ctypes.CDLL:
         fn = getattr(lib, f"refsph_engine_{name}")
         fn.argtypes = [vp, c_double]
         fn.restype = None
+    lib.refsph_engine_set_timeline.argtypes = [vp, c_double, c_double, ctypes.c_int64]
+    lib.refsph_engine_set_timeline.restype = c_int
+    lib.refsph_engine_timeline.argtypes = [vp, dp, dp]
+    lib.refsph_engine_timeline.restype = c_int
+    for name in ("tick", "next_tick"):
+        fn = getattr(lib, f"refsph_engine_{name}")
+        fn.argtypes = [vp]
+        fn.restype = ctypes.c_int64
+    lib.refsph_engine_drift_to.argtypes = [vp, ctypes.c_int64]
+    lib.refsph_engine_drift_to.restype = c_int
     lib.refsph_engine_count.argtypes = [vp]
     lib.refsph_engine_count.restype = c_size_t
     lib.refsph_engine_get_field.argtypes = [vp, c_char_p, dp]

@@ -40,6 +40,7 @@ set(REFSPH_SOURCES
   src/engine.c
   src/engine_fields.c
   src/engine_maketasks.c
+  src/engine_timebins.c
   src/error.c
   src/queue.c
   src/runner.c
@@ -47,6 +48,8 @@ set(REFSPH_SOURCES
   src/runner_force.c
   src/runner_ghost.c
   src/runner_kick_drift.c
+  src/runner_limiter.c
+  src/runner_timebins.c
   src/naive.c
   src/scheduler.c
   src/space.c

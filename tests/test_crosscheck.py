@@ -35,6 +35,7 @@ pytestmark = pytest.mark.skipif(not engine_c.available(), reason="C engine libra
                                   pytest.param("sedov_3d", marks=pytest.mark.slow)])
 def test_lockstep_case(case):
     state, params, _ = cases.build_ics(case)
+    params = params.replace(integrator="global")  # the global step's cross-check
     rep = crosscheck.run(state, params, steps=LOCKSTEP_STEPS, progress=False)
     assert rep.passed, rep.summary()
     assert len(rep.steps) == LOCKSTEP_STEPS
@@ -50,6 +51,7 @@ def test_lockstep_3d_ci_cases_short():
     """The 3D cases at CI size, lockstep; 5 steps of each (the heavy part of CI)."""
     for case in ("sod_3d", "sedov_3d"):
         state, params, _ = cases.build_ics(case)
+        params = params.replace(integrator="global")  # the global step's cross-check
         rep = crosscheck.run(state, params, steps=LOCKSTEP_STEPS, threads=2, progress=False)
         assert rep.passed, rep.summary()
         worst, field = max((d.max_rel, name) for r in rep.steps for name, d in r.diffs.items())
@@ -93,6 +95,7 @@ def test_crosscheck_user_ics_file(tmp_path):
 
 def test_free_run_to_end_sod_1d():
     state, params, info = cases.build_ics("sod_1d")
+    params = params.replace(integrator="global")  # the global step's cross-check
     rep = crosscheck.run(state, params, steps=None, lockstep=False, t_end=info.t_end,
                          progress=False)
     assert rep.passed, rep.summary()
@@ -101,6 +104,7 @@ def test_free_run_to_end_sod_1d():
 
 def test_free_run_to_end_sedov_1d():
     state, params, info = cases.build_ics("sedov_1d")
+    params = params.replace(integrator="global")  # the global step's cross-check
     rep = crosscheck.run(state, params, steps=None, lockstep=False, t_end=info.t_end,
                          progress=False)
     assert rep.passed, rep.summary()
@@ -158,8 +162,8 @@ def test_deliberate_bug_is_caught(tmp_path, name, relpath, old, new, phase, fiel
     env = dict(os.environ, JAXSPH_REFSPH_LIB=str(lib),
                JAXSPH_REFSPH_BUILD_ID=engine_c.source_build_id(tmp_path / "reference_c"))
     report = tmp_path / "report.json"
-    r = _cli(["crosscheck", "sod_1d", "--steps", "3", "--quiet", "--report", str(report)],
-             env=env)
+    r = _cli(["crosscheck", "sod_1d", "--steps", "3", "--set", "integrator=global", "--quiet",
+              "--report", str(report)], env=env)
     assert r.returncode == 1, f"{name} was not caught:\n{r.stdout}\n{r.stderr}"
     fail = json.loads(report.read_text())["failure"]
     assert fail["phase"] == phase, (name, fail)

@@ -47,8 +47,9 @@ def test_every_python_parameter_is_a_c_parameter(c_defaults):
 @pytest.mark.parametrize("name", sorted(PARAM_DEFAULTS))
 def test_c_default_equals_python_default(c_defaults, name):
     py, c = PARAM_DEFAULTS[name], c_defaults[name]
-    if name == "kernel":
-        c = {v: k for k, v in engine_c.KERNELS.items()}[c]
+    names = {"kernel": engine_c.KERNELS, "integrator": engine_c.INTEGRATORS}
+    if name in names:
+        c = {v: k for k, v in names[name].items()}[c]
         assert c == py, f"default {name}: C {c!r}, Python {py!r}"
         return
     assert _bits(c) == _bits(py), f"default {name}: C {c!r}, Python {py!r}"

@@ -64,7 +64,7 @@ def built():
 
 
 def small_state(n=6, dim=3, seed=0):
-    """A perturbed 3D lattice with random velocities: (State, Params)."""
+    """A perturbed 3D lattice with random velocities: (State, Params of the global step)."""
     rng = np.random.default_rng(seed)
     axes = [(np.arange(n) + 0.5) / n for _ in range(dim)]
     grid = np.meshgrid(*axes, indexing="ij")
@@ -77,7 +77,7 @@ def small_state(n=6, dim=3, seed=0):
     m = np.full(n**dim, 1.0 / n**dim)
     state = State.from_arrays(x=x, v=v, m=m, h=np.full(n**dim, 1.2348 / n),
                               u=rng.uniform(1.0, 2.0, n**dim), id=np.arange(n**dim) * 3 + 1)
-    return state, Params(dim=dim)
+    return state, Params(dim=dim, integrator="global")
 
 
 def test_ctest_suite(built):
@@ -146,6 +146,8 @@ def test_round_trip(built):
         for name in engine_c.FIELDS[6:]:
             shape = eng.get(name).shape
             vals = rng.uniform(0.5, 2.0, shape)
+            if name == "time_bin":  # an integer bin 0 .. 56
+                vals = rng.integers(0, 57, shape).astype(np.int32)
             eng.set(name, vals)
             np.testing.assert_array_equal(eng.get(name), vals, err_msg=name)
         eng.set_time(0.25)

@@ -68,6 +68,7 @@ LOCKSTEP_CASES = [pytest.param(d, k, id=f"kernel={k}-dim={d}",
 @pytest.mark.parametrize("dim, kernel", LOCKSTEP_CASES)
 def test_lockstep_one_step(dim, kernel):
     state, params = random_state(dim, SIZES[dim], kernel=kernel, seed=dim, h_spread=2.0)
+    params = params.replace(integrator="global")  # one KDK step of a given dt
     s0 = driver.initialise(state, params)
     dt = 0.5 * float(s0.dt)
     s1 = driver.step(s0, params, dt)

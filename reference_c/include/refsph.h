@@ -9,7 +9,10 @@
  *
  * Field names are those of docs/conventions.md and jaxsph/state.py:
  * id x v m h u rho rho_dh wcount wcount_dh div_v rot_v pressure soundspeed
- * f_gradh balsara a_hydro u_dt h_dt v_sig.
+ * f_gradh balsara a_hydro u_dt h_dt v_sig, and v_full u_full time_bin.
+ * "v" and "u" are the predicted velocity and energy (what the loops read), "v_full"
+ * and "u_full" the full-step ones that the kicks advance (equal between global steps);
+ * "time_bin" is an integer 0 .. 56, passed as doubles.
  */
 #ifndef REFSPH_H
 #define REFSPH_H
@@ -43,6 +46,15 @@ enum refsph_kernel {
   REFSPH_KERNEL_WENDLAND_C2 = 1,
 };
 
+/** Integrators (equations.md "Time bins"). */
+enum refsph_integrator {
+  REFSPH_INTEGRATOR_GLOBAL = 0, /*!< one global KDK step, the smallest in the box */
+  REFSPH_INTEGRATOR_BINS = 1,   /*!< individual power-of-two steps on an integer time line */
+};
+
+/** Number of time bins counted in refsph_step_stats.bin_count (bins 0 .. 56). */
+#define REFSPH_NUM_BINS 57
+
 /** Most threads an engine runs: the length of refsph_step_stats.busy. */
 #define REFSPH_MAX_THREADS 64
 /** Length of refsph_step_stats.ntasks_by_type: room for every task type. */
@@ -73,6 +85,9 @@ struct refsph_params {
   uint64_t chaos_seed;      /*!< seed of the chaos random streams */
   int max_parts_per_cell;   /*!< leaf size of the cell trees */
   int task_dump;            /*!< nonzero: record every task's start/end/thread */
+  int integrator;           /*!< enum refsph_integrator */
+  int limiter;              /*!< bins: nonzero turns the time-step limiter (wake-ups) on */
+  double dt_min;            /*!< bins: smallest allowed time step (>= 0, <= dt_max) */
 };
 
 /** Opaque engine. */
@@ -100,6 +115,11 @@ struct refsph_step_stats {
   int ntasks_by_type[REFSPH_MAX_TASK_TYPES]; /*!< tasks run, per type */
   int rebuilt;           /*!< nonzero if the cells and graph were rebuilt */
   int h_iterations;      /*!< density re-summations of the h solve (max over cells) */
+  int64_t nactive;       /*!< particles updated in the step (bins: the active set; global: N) */
+  int64_t nwoken;        /*!< bins: particles the limiter woke (0 in global mode) */
+  int bin_min;           /*!< bins: max_active_bin(n - n_prev), the smallest active bin (global: 0) */
+  int bin_max;           /*!< bins: max_active_bin(n), the largest active bin (global: 0) */
+  int64_t bin_count[REFSPH_NUM_BINS]; /*!< particles per time bin after the step */
 };
 
 /** @brief Fill @p p with the spec's defaults (3D unit box, 1 thread, symmetric; equations.md §0). */
@@ -128,16 +148,49 @@ void refsph_engine_destroy(struct refsph_engine *e);
 /** @brief Last error message of @p e ("" if none). */
 const char *refsph_errmsg(const struct refsph_engine *e);
 
-/** @brief Density + ghost + prepare force + force at the current time. */
+/**
+ * @brief Density + ghost + prepare force + force at the current time. With bins: the
+ * start-up at tick 0 (every particle in bin 0, then the first bins and kick1); needs a
+ * time line (refsph_engine_set_timeline).
+ */
 int refsph_engine_initialise(struct refsph_engine *e);
 
 /**
- * @brief One KDK step (equations.md §5).
- * @param dt the step; <= 0 means take the CFL step the state asks for (refsph_engine_dt)
+ * @brief One KDK step (equations.md §5). With bins: one step at the next tick
+ * (refsph_engine_next_tick): drift, density, force, kick2, time step of the active set.
+ * @param dt the step; <= 0 means take the CFL step the state asks for (refsph_engine_dt);
+ * with bins dt must be <= 0 (a fixed dt needs integrator = global)
  */
 int refsph_engine_step(struct refsph_engine *e, double dt);
 
-/** @brief Time step the current state asks for (equations.md §5.6, without t_end). */
+/**
+ * @brief Set the integer time line (bins): tick n is time
+ * time_begin + n * (time_end - time_begin) / 2^57; the current time becomes tick's.
+ * @param time_begin,time_end finite, time_end > time_begin
+ * @param tick current tick, 0 .. 2^57
+ */
+int refsph_engine_set_timeline(struct refsph_engine *e, double time_begin, double time_end,
+                               int64_t tick);
+/** @brief The time line's begin and end (NaN, NaN before refsph_engine_set_timeline). */
+int refsph_engine_timeline(const struct refsph_engine *e, double *time_begin,
+                           double *time_end);
+/** @brief Current tick (0 before a time line is set; -1 for a NULL engine). */
+int64_t refsph_engine_tick(const struct refsph_engine *e);
+/**
+ * @brief The next step's tick: the smallest end of the particles' current steps
+ * (equals the current tick before start-up, when every bin is 0; -1 for NULL).
+ */
+int64_t refsph_engine_next_tick(const struct refsph_engine *e);
+/**
+ * @brief Bins phase 1, and the drift to an output time: drift every particle from the
+ * current tick to @p tick (>= current, <= 2^57), which becomes the current tick.
+ */
+int refsph_engine_drift_to(struct refsph_engine *e, int64_t tick);
+
+/**
+ * @brief Time step the current state asks for (equations.md §5.6, without t_end); with
+ * bins the time to the next tick.
+ */
 double refsph_engine_dt(const struct refsph_engine *e);
 /** @brief Current time. */
 double refsph_engine_time(const struct refsph_engine *e);
@@ -177,7 +230,7 @@ int refsph_engine_task_dump(const struct refsph_engine *e, struct refsph_task_re
 const char *refsph_task_type_name(int type);
 /** @brief Number of task types (at most REFSPH_MAX_TASK_TYPES). */
 int refsph_task_type_count(void);
-/** @brief Printable name of task subtype @p subtype ("none", "density", "force"; NULL if out of range). */
+/** @brief Printable name of task subtype @p subtype ("none", "density", "force", "limiter"; NULL if out of range). */
 const char *refsph_task_subtype_name(int subtype);
 /** @brief Number of task subtypes. */
 int refsph_task_subtype_count(void);
@@ -231,10 +284,10 @@ int refsph_engine_task_graph(const struct refsph_engine *e, int *deps_out, size_
  */
 int refsph_engine_kick1(struct refsph_engine *e, double dt);      /*!< first half kick (dt/2 applied) */
 int refsph_engine_drift(struct refsph_engine *e, double dt);      /*!< drift + predict */
-int refsph_engine_density(struct refsph_engine *e);                /*!< density + ghost + prepare */
-int refsph_engine_force(struct refsph_engine *e);                  /*!< force + end force */
-int refsph_engine_kick2(struct refsph_engine *e, double dt);      /*!< second half kick + P, c, v_sig; t += dt */
-int refsph_engine_timestep(struct refsph_engine *e);               /*!< recompute dt */
+int refsph_engine_density(struct refsph_engine *e);                /*!< density + ghost + prepare (bins: active) */
+int refsph_engine_force(struct refsph_engine *e);                  /*!< force + end force (bins: active) */
+int refsph_engine_kick2(struct refsph_engine *e, double dt);      /*!< second half kick + P, c, v_sig; t += dt (bins: active, dt ignored) */
+int refsph_engine_timestep(struct refsph_engine *e);               /*!< recompute dt (bins: new bins, limiter, kick1) */
 
 #ifdef __cplusplus
 }

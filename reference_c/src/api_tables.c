@@ -51,6 +51,9 @@ static const struct api_field api_fields[] = {
     API_FIELD(refsph_params, chaos_seed),
     API_FIELD(refsph_params, max_parts_per_cell),
     API_FIELD(refsph_params, task_dump),
+    API_FIELD(refsph_params, integrator),
+    API_FIELD(refsph_params, limiter),
+    API_FIELD(refsph_params, dt_min),
     API_FIELD(refsph_task_record, type),
     API_FIELD(refsph_task_record, subtype),
     API_FIELD(refsph_task_record, thread),
@@ -69,6 +72,11 @@ static const struct api_field api_fields[] = {
     API_FIELD(refsph_step_stats, ntasks_by_type),
     API_FIELD(refsph_step_stats, rebuilt),
     API_FIELD(refsph_step_stats, h_iterations),
+    API_FIELD(refsph_step_stats, nactive),
+    API_FIELD(refsph_step_stats, nwoken),
+    API_FIELD(refsph_step_stats, bin_min),
+    API_FIELD(refsph_step_stats, bin_max),
+    API_FIELD(refsph_step_stats, bin_count),
 };
 #undef API_FIELD
 #define API_NFIELDS (sizeof api_fields / sizeof api_fields[0])

@@ -40,6 +40,7 @@ struct cell {
   _Atomic int lock;  /*!< 1 while a task holds the cell (atomic) */
   _Atomic int hold;  /*!< number of locked descendants (atomic) */
   _Atomic int owner; /*!< queue that last ran a task on it (atomic, relaxed: a hint) */
+  int nactive;       /*!< bins: active particles, task cells and below (set before each graph run) */
 };
 
 /** @brief Minimum image of a coordinate difference (one shift by L into [−L/2, L/2]). */

@@ -5,23 +5,23 @@
  */
 #include "engine.h"
 
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "runner_kick_drift.h"
+#include "timeline.h"
 
-/** @brief Start a new statistics period (a step, or initialise). */
-static void engine_stats_begin(struct refsph_engine *e) {
+void engine_stats_begin(struct refsph_engine *e) {
   memset(&e->stats, 0, sizeof e->stats);
   e->stats.threads = e->nthreads;
   e->step_t0 = scheduler_clock();
   e->ndump = 0;
 }
 
-/** @brief Close the statistics period (wall and untasked time so far). */
-static void engine_stats_end(struct refsph_engine *e) {
+void engine_stats_end(struct refsph_engine *e) {
   e->stats.wall = scheduler_clock() - e->step_t0;
   e->stats.untasked = e->stats.wall - e->stats.tasked;
 }
@@ -53,15 +53,41 @@ static int engine_dump_run(struct refsph_engine *e) {
   return REFSPH_OK;
 }
 
-/** @brief Run the tasks of @p phases and add their timings to the statistics. */
-static int engine_run_graph(struct refsph_engine *e, int phases) {
+/**
+ * @brief Whether task @p t has work in this run (bins): a self, ghost or density/force
+ * gather task if its cell holds active particles, a pair task if either cell does, a
+ * limiter task if any neighbour cell (itself included) does.
+ */
+static int engine_task_active(void *ctx, const struct task *t) {
+  const struct refsph_engine *e = ctx;
+  const struct cell *cells = e->s.cells;
+  if (t->type == task_type_pair) return cells[t->ci].nactive > 0 || cells[t->cj].nactive > 0;
+  if (t->subtype == task_subtype_limiter) {
+    const int slot = e->tcell_slot[t->ci];
+    for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
+      if (cells[e->ngb[q]].nactive > 0) return 1;
+    return 0;
+  }
+  return cells[t->ci].nactive > 0;
+}
+
+int engine_run_graph(struct refsph_engine *e, int phases) {
   for (int r = 0; r < e->nthreads; r++) e->runners[r].h_iterations = 0;
   atomic_store_explicit(&e->ghost_outgrown, 0, memory_order_relaxed);
   atomic_store_explicit(&e->ghost_failed, 0, memory_order_relaxed);
   const double t0 = scheduler_clock();
-  scheduler_run(&e->sched, &e->tp, e->s.cells, phases, runner_run_task, e);
+  double marking = 0.0;
+  if (e->bins) {
+    /* The cells' active counts, then only the tasks with work (both threadpool loops). */
+    runner_do_mark_cells(e);
+    marking = scheduler_clock() - t0;
+    scheduler_run_active(&e->sched, &e->tp, e->s.cells, phases, runner_run_task, e,
+                         engine_task_active, e);
+  } else {
+    scheduler_run(&e->sched, &e->tp, e->s.cells, phases, runner_run_task, e);
+  }
   /* The marking before the runners start is a threadpool loop: not tasked. */
-  e->stats.tasked += scheduler_clock() - t0 - e->sched.setup_time;
+  e->stats.tasked += scheduler_clock() - t0 - e->sched.setup_time - marking;
   for (int r = 0; r < e->nthreads; r++) {
     const struct scheduler_runner *sr = &e->sched.runners[r];
     e->stats.busy[r] += sr->busy;
@@ -126,23 +152,33 @@ static int engine_ghost_errors(struct refsph_engine *e) {
                    nbad == 1 ? "" : "s", ids, nbad > 8 ? ", ..." : "");
 }
 
-/** @brief Before a density phase: update the cells, rebuild if needed, zero sums. */
+/**
+ * @brief Before a density phase: update the cells, rebuild if needed, zero the sums
+ * (symmetric mode; of the active particles only).
+ */
 static int engine_prepare_density(struct refsph_engine *e) {
   int status = REFSPH_OK;
-  const bool outgrown = space_update(&e->s, &e->tp, e->mode == REFSPH_MODE_SYMMETRIC);
+  const bool sym = e->mode == REFSPH_MODE_SYMMETRIC;
+  const bool outgrown = space_update(&e->s, &e->tp, sym, e->max_active);
   if (outgrown || e->need_rebuild || !e->graph_valid) {
     if ((status = engine_rebuild(e)) != REFSPH_OK) return status;
-    if (e->mode == REFSPH_MODE_SYMMETRIC) space_update(&e->s, &e->tp, true);
+    if (sym) space_update(&e->s, &e->tp, true, e->max_active);
   }
   return REFSPH_OK;
 }
 
-/**
- * @brief Density (+ ghost + prepare force) and, if @p with_force, the force loop, as
- * one task graph. If a ghost left a search radius beyond its cells, the cells are
+int engine_rebuild_if_needed(struct refsph_engine *e) {
+  if (!e->need_rebuild && e->graph_valid) return REFSPH_OK;
+  space_update(&e->s, &e->tp, false, e->max_active);
+  return engine_rebuild(e);
+}
+
+/*
+ * engine_hydro: density (+ ghost + prepare force) and, if with_force, the force loop,
+ * as one task graph. If a ghost left a search radius beyond its cells, the cells are
  * rebuilt and the force loop alone is run again on the new graph.
  */
-static int engine_hydro(struct refsph_engine *e, bool with_force) {
+int engine_hydro(struct refsph_engine *e, bool with_force) {
   int status = engine_prepare_density(e);
   if (status != REFSPH_OK) return status;
   const int phases = engine_phase_density | (with_force ? engine_phase_force : 0);
@@ -160,13 +196,9 @@ static int engine_hydro(struct refsph_engine *e, bool with_force) {
   return REFSPH_OK;
 }
 
-/** @brief The force loop alone (the density phase has run). */
-static int engine_force(struct refsph_engine *e) {
+int engine_force(struct refsph_engine *e) {
   int status;
-  if (e->need_rebuild || !e->graph_valid) {
-    space_update(&e->s, &e->tp, false);
-    if ((status = engine_rebuild(e)) != REFSPH_OK) return status;
-  }
+  if ((status = engine_rebuild_if_needed(e)) != REFSPH_OK) return status;
   runner_do_reset_acceleration(e);
   if ((status = engine_run_graph(e, engine_phase_force)) != REFSPH_OK) return status;
   runner_do_end_force(e);
@@ -241,6 +273,11 @@ int refsph_engine_create(const struct refsph_params *p, size_t n, const int64_t 
   e->mode = p->mode;
   e->t = 0.0;
   e->dt_next = INFINITY;
+  e->bins = p->integrator == REFSPH_INTEGRATOR_BINS;
+  e->has_timeline = false;
+  e->time_begin = e->time_end = e->tau = e->tau_inv = NAN;
+  e->tick = e->tick_step = 0;
+  e->max_active = e->bins ? max_active_bin(0) : INT_MAX;
   atomic_init(&e->ghost_outgrown, 0);
   atomic_init(&e->ghost_failed, 0);
   error_clear(&e->err);
@@ -287,6 +324,9 @@ int refsph_engine_create(const struct refsph_params *p, size_t n, const int64_t 
     pt->m = m[i];
     pt->h = h[i];
     pt->u = pt->u_pred = u[i];
+    pt->time_bin = 0;
+    pt->min_ngb = TIMELINE_NO_BIN;
+    pt->wakeup = TIMELINE_NO_BIN;
   }
   for (int r = 0; r < e->nthreads; r++) {
     e->runners[r].e = e;
@@ -316,10 +356,24 @@ fail:
 
 const char *refsph_errmsg(const struct refsph_engine *e) { return e ? e->err.msg : ""; }
 
+/** @brief Global-mode statistics of a step: every particle active, in bin 0. */
+static void engine_global_stats(struct refsph_engine *e) {
+  e->stats.nactive = (int64_t)e->s.nparts;
+  e->stats.bin_count[0] = (int64_t)e->s.nparts;
+}
+
+/** @brief The error of a global-integrator phase called with bins. */
+static int engine_not_bins(struct refsph_engine *e, const char *what) {
+  return error_set(&e->err, REFSPH_EINVAL, "%s is a phase of integrator = global; with "
+                   "integrator = bins use refsph_engine_drift_to", what);
+}
+
 int refsph_engine_initialise(struct refsph_engine *e) {
   if (e == NULL) return REFSPH_EINVAL;
   error_clear(&e->err);
+  if (e->bins) return engine_bins_startup(e);
   engine_stats_begin(e);
+  engine_global_stats(e);
   runner_do_sync_predicted(e);
   int status = engine_hydro(e, true);
   if (status == REFSPH_OK) status = engine_timestep(e);
@@ -332,11 +386,18 @@ int refsph_engine_step(struct refsph_engine *e, double dt) {
   error_clear(&e->err);
   char a[32];
   if (isnan(dt)) return error_set(&e->err, REFSPH_EINVAL, "dt is nan, must be a number");
+  if (e->bins) {
+    if (dt > 0.0)
+      return error_set(&e->err, REFSPH_EINVAL, "dt is %s: a fixed dt needs integrator = "
+                       "global (bins take the steps of the time line)", error_fmt(a, dt));
+    return engine_bins_step(e);
+  }
   if (dt <= 0.0) dt = e->dt_next;
   if (!isfinite(dt) || !(dt > 0.0))
     return error_set(&e->err, REFSPH_EINVAL, "no usable time step (dt is %s): call "
                      "refsph_engine_initialise first or pass dt > 0", error_fmt(a, dt));
   engine_stats_begin(e);
+  engine_global_stats(e);
   runner_do_kick1(e, dt);
   runner_do_drift(e, dt);
   int status = engine_hydro(e, true);
@@ -349,7 +410,12 @@ int refsph_engine_step(struct refsph_engine *e, double dt) {
   return status;
 }
 
-double refsph_engine_dt(const struct refsph_engine *e) { return e ? e->dt_next : NAN; }
+double refsph_engine_dt(const struct refsph_engine *e) {
+  if (e == NULL) return NAN;
+  if (!e->bins || !e->has_timeline) return e->dt_next;
+  const int64_t next = refsph_engine_next_tick(e);
+  return next > e->tick ? (double)(next - e->tick) * e->tau : e->dt_next;
+}
 double refsph_engine_time(const struct refsph_engine *e) { return e ? e->t : NAN; }
 void refsph_engine_set_time(struct refsph_engine *e, double t) {
   if (e != NULL) e->t = t;
@@ -395,6 +461,7 @@ int refsph_engine_task_graph(const struct refsph_engine *e, int *deps_out, size_
 int refsph_engine_kick1(struct refsph_engine *e, double dt) {
   if (e == NULL) return REFSPH_EINVAL;
   error_clear(&e->err);
+  if (e->bins) return engine_not_bins(e, "kick1");
   int status = engine_check_dt(e, dt);
   if (status != REFSPH_OK) return status;
   engine_stats_begin(e);
@@ -406,6 +473,7 @@ int refsph_engine_kick1(struct refsph_engine *e, double dt) {
 int refsph_engine_drift(struct refsph_engine *e, double dt) {
   if (e == NULL) return REFSPH_EINVAL;
   error_clear(&e->err);
+  if (e->bins) return engine_not_bins(e, "drift");
   int status = engine_check_dt(e, dt);
   if (status != REFSPH_OK) return status;
   runner_do_drift(e, dt);
@@ -432,6 +500,12 @@ int refsph_engine_force(struct refsph_engine *e) {
 int refsph_engine_kick2(struct refsph_engine *e, double dt) {
   if (e == NULL) return REFSPH_EINVAL;
   error_clear(&e->err);
+  if (e->bins) {
+    /* The kicks of a bins step are over each particle's own half step: dt is unused. */
+    engine_bins_kick2(e);
+    engine_stats_end(e);
+    return REFSPH_OK;
+  }
   int status = engine_check_dt(e, dt);
   if (status != REFSPH_OK) return status;
   runner_do_kick2(e, dt);
@@ -443,7 +517,7 @@ int refsph_engine_kick2(struct refsph_engine *e, double dt) {
 int refsph_engine_timestep(struct refsph_engine *e) {
   if (e == NULL) return REFSPH_EINVAL;
   error_clear(&e->err);
-  const int status = engine_timestep(e);
+  const int status = e->bins ? engine_bins_timestep(e) : engine_timestep(e);
   engine_stats_end(e);
   return status;
 }

@@ -9,6 +9,7 @@
 
 #include <stdatomic.h>
 #include <stdbool.h>
+#include <stdint.h>
 
 #include "error.h"
 #include "hydro.h"
@@ -23,6 +24,7 @@
 enum engine_phase {
   engine_phase_density = 1, /*!< density tasks and ghosts */
   engine_phase_force = 2,   /*!< force tasks */
+  engine_phase_limiter = 4, /*!< limiter tasks (bins) */
 };
 
 /** Ghost outcome flags of a particle (part.h_unconverged). */
@@ -48,6 +50,15 @@ struct refsph_engine {
   bool need_rebuild;           /*!< x or h were set from outside */
   bool graph_valid;            /*!< the task graph matches the cells */
 
+  /* Individual time steps (integrator = bins; engine_timebins.c). */
+  bool bins;                   /*!< integrator is REFSPH_INTEGRATOR_BINS */
+  bool has_timeline;           /*!< refsph_engine_set_timeline was called */
+  double time_begin, time_end; /*!< the time line (NaN until set) */
+  double tau, tau_inv;         /*!< time of one tick, and 1/tau */
+  int64_t tick;                /*!< current tick */
+  int64_t tick_step;           /*!< tick of the last step or start-up (statistics: bin_min) */
+  int max_active;              /*!< particles with time_bin <= this are active (global: INT_MAX) */
+
   int *ngb_offset;             /*!< task cell k's neighbour task cells: ngb[ngb_offset[k] ..] */
   int *ngb;                    /*!< neighbour task cells (cell indices), sorted */
   int *tcell_slot;             /*!< cell index → position in space.tcells (-1 if none) */
@@ -60,6 +71,37 @@ struct refsph_engine {
   struct refsph_task_record *dump; /*!< task records of the step */
   size_t ndump, dump_cap;          /*!< records used, allocated */
 };
+
+/** @brief Whether particle @p p is active in the current phase (always, in global mode). */
+static inline bool engine_part_active(const struct refsph_engine *e, const struct part *p) {
+  return p->time_bin <= e->max_active;
+}
+
+/* Shared by engine.c and engine_timebins.c. */
+/** @brief Start a new statistics period (a step, or initialise). */
+void engine_stats_begin(struct refsph_engine *e);
+/** @brief Close the statistics period (wall and untasked time so far). */
+void engine_stats_end(struct refsph_engine *e);
+/** @brief Run the tasks of @p phases (bins: of the active cells) and add their timings. */
+int engine_run_graph(struct refsph_engine *e, int phases);
+/** @brief Rebuild the cells and graph if x or h were set or the graph is stale. */
+int engine_rebuild_if_needed(struct refsph_engine *e);
+/** @brief Density + ghost + prepare force (and the force loop + end force if @p with_force). */
+int engine_hydro(struct refsph_engine *e, bool with_force);
+/** @brief The force loop and end force alone (the density phase has run). */
+int engine_force(struct refsph_engine *e);
+
+/* Individual time steps (engine_timebins.c). */
+/** @brief Bins start-up at tick 0 (equations.md "Time bins" §6). */
+int engine_bins_startup(struct refsph_engine *e);
+/** @brief One bins step at the next tick (phases drift .. timestep). */
+int engine_bins_step(struct refsph_engine *e);
+/** @brief Bins phase 5: new bins, limiter, kick1. */
+int engine_bins_timestep(struct refsph_engine *e);
+/** @brief Bins phase 4: kick2 of the active particles. */
+void engine_bins_kick2(struct refsph_engine *e);
+/** @brief Set max_active (and the cells' active counts) for the current tick. */
+void engine_bins_activate(struct refsph_engine *e);
 
 /** @brief Build the task graph for the current cells (engine_maketasks.c). */
 int engine_maketasks(struct refsph_engine *e);

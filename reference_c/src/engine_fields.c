@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "engine.h"
+#include "timeline.h"
 
 /** Axis names of messages. */
 static const char *const engine_axis[3] = {"x", "y", "z"};
@@ -21,30 +22,37 @@ static const char *const engine_vaxis[3] = {"v_x", "v_y", "v_z"};
 struct engine_field {
   const char *name; /*!< conventions.md spelling */
   int comps;        /*!< 1 or 3 */
-  size_t offset;    /*!< offsetof(struct part, ...) of the first double */
+  size_t offset;    /*!< offsetof(struct part, ...) of the first double (or int) */
+  int is_int;       /*!< nonzero: an int member, passed as doubles holding integers */
 };
 
-/** The particle fields, in conventions.md order ("id" is handled apart). */
+/**
+ * The particle fields, in conventions.md order ("id" is handled apart). "v" and "u" are
+ * the predicted values the loops read; "v_full", "u_full" the full-step ones.
+ */
 static const struct engine_field engine_fields[] = {
-    {"x", 3, offsetof(struct part, x)},
-    {"v", 3, offsetof(struct part, v)},
-    {"m", 1, offsetof(struct part, m)},
-    {"h", 1, offsetof(struct part, h)},
-    {"u", 1, offsetof(struct part, u)},
-    {"rho", 1, offsetof(struct part, density.rho)},
-    {"rho_dh", 1, offsetof(struct part, density.rho_dh)},
-    {"wcount", 1, offsetof(struct part, density.wcount)},
-    {"wcount_dh", 1, offsetof(struct part, density.wcount_dh)},
-    {"div_v", 1, offsetof(struct part, density.div_v)},
-    {"rot_v", 3, offsetof(struct part, density.rot_v)},
-    {"pressure", 1, offsetof(struct part, force.pressure)},
-    {"soundspeed", 1, offsetof(struct part, force.soundspeed)},
-    {"f_gradh", 1, offsetof(struct part, force.f_gradh)},
-    {"balsara", 1, offsetof(struct part, force.balsara)},
-    {"a_hydro", 3, offsetof(struct part, force.a_hydro)},
-    {"u_dt", 1, offsetof(struct part, force.u_dt)},
-    {"h_dt", 1, offsetof(struct part, force.h_dt)},
-    {"v_sig", 1, offsetof(struct part, force.v_sig)},
+    {"x", 3, offsetof(struct part, x), 0},
+    {"v", 3, offsetof(struct part, v_pred), 0},
+    {"m", 1, offsetof(struct part, m), 0},
+    {"h", 1, offsetof(struct part, h), 0},
+    {"u", 1, offsetof(struct part, u_pred), 0},
+    {"rho", 1, offsetof(struct part, density.rho), 0},
+    {"rho_dh", 1, offsetof(struct part, density.rho_dh), 0},
+    {"wcount", 1, offsetof(struct part, density.wcount), 0},
+    {"wcount_dh", 1, offsetof(struct part, density.wcount_dh), 0},
+    {"div_v", 1, offsetof(struct part, density.div_v), 0},
+    {"rot_v", 3, offsetof(struct part, density.rot_v), 0},
+    {"pressure", 1, offsetof(struct part, force.pressure), 0},
+    {"soundspeed", 1, offsetof(struct part, force.soundspeed), 0},
+    {"f_gradh", 1, offsetof(struct part, force.f_gradh), 0},
+    {"balsara", 1, offsetof(struct part, force.balsara), 0},
+    {"a_hydro", 3, offsetof(struct part, force.a_hydro), 0},
+    {"u_dt", 1, offsetof(struct part, force.u_dt), 0},
+    {"h_dt", 1, offsetof(struct part, force.h_dt), 0},
+    {"v_sig", 1, offsetof(struct part, force.v_sig), 0},
+    {"v_full", 3, offsetof(struct part, v), 0},
+    {"u_full", 1, offsetof(struct part, u), 0},
+    {"time_bin", 1, offsetof(struct part, time_bin), 1},
 };
 
 /** @brief The field called @p name, or NULL. */
@@ -79,6 +87,9 @@ static const struct refsph_params engine_param_defaults = {
     .chaos_seed = 0,
     .max_parts_per_cell = 400,
     .task_dump = 0,
+    .integrator = REFSPH_INTEGRATOR_BINS,
+    .limiter = 1,
+    .dt_min = 0.0,
 };
 
 void refsph_params_default(struct refsph_params *p) {
@@ -121,7 +132,9 @@ int engine_check_params(const struct refsph_params *p, struct error *err) {
                {"alpha", p->alpha, 0.0, 1, 0, 0},
                {"cfl", p->cfl, 0.0, 0, 0, 0},
                {"max_volume_change", p->max_volume_change, 1.0, 0, 0, 0},
-               {"dt_max", p->dt_max, 0.0, 0, 1, 0}};
+               {"dt_max", p->dt_max, 0.0, 0, 1, 0},
+               {"dt_min", p->dt_min, 0.0, 1, 0, 0},
+               {"limiter", (double)p->limiter, 0.0, 1, 0, 1}};
   for (size_t i = 0; i < sizeof rules / sizeof rules[0]; i++) {
     const double val = rules[i].val;
     if (rules[i].is_int) {
@@ -138,6 +151,14 @@ int engine_check_params(const struct refsph_params *p, struct error *err) {
       return error_set(err, REFSPH_EINVAL, "%s is %s, must be %s %s", rules[i].name, a,
                        rules[i].inclusive ? ">=" : ">", b);
   }
+  if (p->limiter != 0 && p->limiter != 1)
+    return error_set(err, REFSPH_EINVAL, "limiter is %d, must be 0 or 1", p->limiter);
+  if (!(p->dt_min <= p->dt_max))
+    return error_set(err, REFSPH_EINVAL, "dt_min, dt_max are %s, %s: need dt_min <= dt_max",
+                     error_repr(a, p->dt_min), error_repr(b, p->dt_max));
+  if (p->integrator != REFSPH_INTEGRATOR_GLOBAL && p->integrator != REFSPH_INTEGRATOR_BINS)
+    return error_set(err, REFSPH_EINVAL,
+                     "integrator is %d, must be one of global (0), bins (1)", p->integrator);
   if (!(p->h_min < p->h_max))
     return error_set(err, REFSPH_EINVAL, "h_min, h_max are %s, %s: need 0 <= h_min < h_max",
                      error_repr(a, p->h_min), error_repr(b, p->h_max));
@@ -293,8 +314,13 @@ int refsph_engine_get_field(const struct refsph_engine *e, const char *name, dou
     return error_set((struct error *)&e->err, REFSPH_EINVAL, "unknown field '%s'",
                      name ? name : "(null)");
   for (size_t i = 0; i < s->nparts; i++) {
-    const double *src = (const double *)((const char *)&s->parts[i] + f->offset);
-    for (int c = 0; c < f->comps; c++) out[s->parts[i].index * (size_t)f->comps + (size_t)c] = src[c];
+    const char *base = (const char *)&s->parts[i] + f->offset;
+    double *dst = out + s->parts[i].index * (size_t)f->comps;
+    if (f->is_int) {
+      for (int c = 0; c < f->comps; c++) dst[c] = (double)((const int *)base)[c];
+    } else {
+      for (int c = 0; c < f->comps; c++) dst[c] = ((const double *)base)[c];
+    }
   }
   return REFSPH_OK;
 }
@@ -338,6 +364,13 @@ int refsph_engine_set_field(struct refsph_engine *e, const char *name, const dou
                                     strcmp(name, "m") == 0 ? in : NULL,
                                     strcmp(name, "h") == 0 ? in : NULL,
                                     strcmp(name, "u") == 0 ? in : NULL, &e->err);
+  } else if (f->is_int) {
+    /* time_bin: an integer bin 0 .. TIMELINE_MAX_BIN. */
+    for (size_t i = 0; i < n && status == REFSPH_OK; i++)
+      if (!(in[i] >= 0.0 && in[i] <= TIMELINE_MAX_BIN && in[i] == floor(in[i])))
+        status = error_set(&e->err, REFSPH_EINVAL, "%s of particle %lld is %s, must be an "
+                           "integer in [0, %d]", name, (long long)ids[i], error_fmt(a, in[i]),
+                           TIMELINE_MAX_BIN);
   } else {
     for (size_t i = 0; i < n * (size_t)f->comps && status == REFSPH_OK; i++)
       if (!isfinite(in[i]))
@@ -347,11 +380,13 @@ int refsph_engine_set_field(struct refsph_engine *e, const char *name, const dou
   if (status != REFSPH_OK) goto done;
   for (size_t i = 0; i < n; i++) {
     struct part *p = &s->parts[i];
-    double *dst = (double *)((char *)p + f->offset);
-    for (int c = 0; c < f->comps; c++) dst[c] = in[p->index * (size_t)f->comps + (size_t)c];
-    /* The state handed in is synchronised: predicted = full. */
-    if (strcmp(name, "v") == 0) memcpy(p->v_pred, p->v, sizeof p->v);
-    if (strcmp(name, "u") == 0) p->u_pred = p->u;
+    const double *src = in + p->index * (size_t)f->comps;
+    char *base = (char *)p + f->offset;
+    if (f->is_int) {
+      for (int c = 0; c < f->comps; c++) ((int *)base)[c] = (int)src[c];
+    } else {
+      for (int c = 0; c < f->comps; c++) ((double *)base)[c] = src[c];
+    }
   }
   if (strcmp(name, "x") == 0 || strcmp(name, "h") == 0) e->need_rebuild = true;
 

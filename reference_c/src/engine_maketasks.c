@@ -9,7 +9,9 @@
  * cells they write; density → ghost of each cell → force. Deterministic mode: one
  * gather task per cell and loop, writing only that cell; density(c) → ghost(c) →
  * force of every cell that has c as a neighbour. Tasks are added in dependency order
- * (density, ghosts, force), so every edge goes from a lower to a higher index.
+ * (density, ghosts, force), so every edge goes from a lower to a higher index. With
+ * individual time steps and the limiter on, a limiter gather task per task cell follows
+ * (a phase of its own, no edges).
  */
 #include <math.h>
 #include <stdlib.h>
@@ -234,6 +236,16 @@ int engine_maketasks(struct refsph_engine *e) {
       ok &= scheduler_addunlock(sc, gather_d + k, ghost[k]) == 0;
       for (int q = e->ngb_offset[k]; q < e->ngb_offset[k + 1]; q++)
         ok &= scheduler_addunlock(sc, ghost[e->tcell_slot[e->ngb[q]]], gather_f + k) == 0;
+    }
+  }
+  if (ok && e->bins && e->params.limiter) {
+    /* The limiter (bins): one gather task per task cell over its neighbours, in both
+     * modes; it writes only its cell's wake-ups, so it needs no locks and no edges. */
+    for (int k = 0; k < nt; k++) {
+      double w = 0.0;
+      for (int q = e->ngb_offset[k]; q < e->ngb_offset[k + 1]; q++) w += cells[e->ngb[q]].count;
+      ok &= scheduler_addtask(sc, task_type_gather, task_subtype_limiter, s->tcells[k], -1, 0,
+                              0.1 * w * cells[s->tcells[k]].count, engine_phase_limiter) >= 0;
     }
   }
   if (!ok) goto fail;

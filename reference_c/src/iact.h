@@ -94,6 +94,7 @@ struct force_acc {
   double u_dt; /*!< du/dt */
   double h_dt; /*!< dh/dt before × h/d */
   double v_sig; /*!< signal velocity */
+  int min_ngb;  /*!< smallest bin > 0 of the neighbours (set by the loops, not the pair term) */
 };
 
 /** @brief Fill @p fi from a particle after prepare force. */

@@ -59,7 +59,7 @@ void runner_force_naive(const struct hydro_props *hp, const struct kernel *k,
   for (size_t i = 0; i < n; i++) iact_force_in(k, &parts[i], &fin[i]);
   for (size_t i = 0; i < n; i++) {
     struct part *pi = &parts[i];
-    struct force_acc acc = {{0.0, 0.0, 0.0}, 0.0, 0.0, 0.0};
+    struct force_acc acc = {{0.0, 0.0, 0.0}, 0.0, 0.0, 0.0, 0};
     for (size_t j = 0; j < n; j++) {
       if (j == i) continue;
       double dx[3], dv[3];

@@ -8,7 +8,12 @@
  * mode: also by pair tasks of neighbour cells, under the cell locks) and by the
  * ghost; the force sub-struct by the force tasks (same rule); the rest by the
  * threadpool loops between task phases (drift, kicks), never inside the graph,
- * except h (ghost of the particle's cell).
+ * except h (ghost of the particle's cell), min_ngb (force tasks, like the force
+ * sub-struct) and wakeup (the limiter task of the particle's cell).
+ *
+ * With individual time steps (integrator = bins) only the active particles (time_bin
+ * <= max_active_bin of the current tick) are written by the density, ghost and force
+ * tasks; the others serve as neighbours with their drifted values.
  */
 #ifndef REFSPH_PART_H
 #define REFSPH_PART_H
@@ -44,16 +49,19 @@ struct part {
   int64_t id;          /*!< unique id (input) */
   size_t index;        /*!< creation index: position in the input arrays */
   double x[3];         /*!< position, wrapped into [0, L) on active axes */
-  double v[3];         /*!< full velocity (v_half between kick1 and kick2) */
-  double v_pred[3];    /*!< predicted velocity, used by the loops */
+  double v[3];         /*!< full velocity (v_half between kick1 and kick2): field "v_full" */
+  double v_pred[3];    /*!< predicted velocity, used by the loops: field "v" */
   double m;            /*!< mass */
   double h;            /*!< smoothing length (predicted, then solved by the ghost) */
-  double u;            /*!< full specific internal energy (u_half inside a step) */
-  double u_pred;       /*!< predicted u, used by prepare force */
+  double u;            /*!< full specific internal energy (u_half inside a step): "u_full" */
+  double u_pred;       /*!< predicted u, used by prepare force: field "u" */
   double x_diff[3];    /*!< displacement since the last rebuild (drift only) */
   struct part_density density; /*!< see struct part_density */
   struct part_force force;     /*!< see struct part_force */
   int h_unconverged;   /*!< set by the ghost if the h solve failed */
+  int time_bin;        /*!< time bin (bins; 0 = no step yet, always 0 in global mode) */
+  int min_ngb;         /*!< smallest bin > 0 among the force neighbours (57 if none) */
+  int wakeup;          /*!< smallest new bin of an active neighbour that woke it (57: none) */
 };
 
 #endif /* REFSPH_PART_H */

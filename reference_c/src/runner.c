@@ -18,6 +18,8 @@ void runner_dopair_recurse(struct runner *r, int ci, int cj,
   const struct refsph_engine *e = r->e;
   const struct cell *a = &e->s.cells[ci], *b = &e->s.cells[cj];
   if (a->count == 0 || b->count == 0) return;
+  /* Bins: only active particles receive sums; a pair without any has nothing to do. */
+  if (e->bins && a->nactive == 0 && b->nactive == 0) return;
   const double reach = e->kernel.gamma * fmax(a->h_max, b->h_max) + a->dx_max + b->dx_max;
   if (!cell_within(cell_box_dist2(&e->s.geom, a, b), reach)) return;
   if (a->split && (!b->split || a->count >= b->count)) {
@@ -31,7 +33,7 @@ void runner_dopair_recurse(struct runner *r, int ci, int cj,
 
 void runner_doself_recurse(struct runner *r, int c, const struct runner_leaf_loop *loop) {
   const struct cell *cell = &r->e->s.cells[c];
-  if (cell->count == 0) return;
+  if (cell->count == 0 || (r->e->bins && cell->nactive == 0)) return;
   if (!cell->split) {
     loop->self(r, cell);
     return;
@@ -55,6 +57,8 @@ static void runner_cache_clean(struct cache *c) {
   free(c->m);
   free(c->H2);
   free(c->Hinv);
+  free(c->bin);
+  free(c->active);
   free(c->dacc);
   free(c->fin);
   free(c->facc);
@@ -75,11 +79,13 @@ static int runner_cache_init(struct cache *c, int cap) {
   c->m = malloc(n * sizeof *c->m);
   c->H2 = malloc(n * sizeof *c->H2);
   c->Hinv = malloc(n * sizeof *c->Hinv);
+  c->bin = malloc(n * sizeof *c->bin);
+  c->active = malloc(n * sizeof *c->active);
   c->dacc = malloc(n * sizeof *c->dacc);
   c->fin = malloc(n * sizeof *c->fin);
   c->facc = malloc(n * sizeof *c->facc);
   if (!c->idx || !c->x || !c->y || !c->z || !c->vx || !c->vy || !c->vz || !c->m || !c->H2 ||
-      !c->Hinv || !c->dacc || !c->fin || !c->facc) {
+      !c->Hinv || !c->bin || !c->active || !c->dacc || !c->fin || !c->facc) {
     runner_cache_clean(c);
     return REFSPH_ENOMEM;
   }
@@ -152,9 +158,15 @@ void runner_run_task(void *ctx, int runner, struct task *t) {
       break;
     case task_type_gather:
       if (t->subtype == task_subtype_density) {
+        /* The cell's active particles (all of them in global mode). */
         const struct cell *c = &e->s.cells[t->ci];
-        for (int i = 0; i < c->count; i++) r->list[i] = (int)c->offset + i;
-        runner_gather_density(r, t->ci, r->list, c->count);
+        int n = 0;
+        for (int i = 0; i < c->count; i++)
+          if (engine_part_active(e, &e->s.parts[c->offset + (size_t)i]))
+            r->list[n++] = (int)c->offset + i;
+        runner_gather_density(r, t->ci, r->list, n);
+      } else if (t->subtype == task_subtype_limiter) {
+        runner_do_limiter(r, t->ci);
       } else {
         runner_gather_force(r, t->ci);
       }

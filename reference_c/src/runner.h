@@ -30,6 +30,8 @@ struct cache {
   double *m;                  /*!< masses */
   double *H2;                 /*!< squared search radii */
   double *Hinv;               /*!< 1/H */
+  int *bin;                   /*!< time bins (force loop: the neighbour rule) */
+  int *active;                /*!< nonzero for active particles (bins) */
   struct part_density *dacc;  /*!< density accumulators */
   struct force_in *fin;       /*!< force inputs */
   struct force_acc *facc;     /*!< force accumulators */
@@ -115,7 +117,14 @@ void runner_do_ghost(struct runner *r, int tc);
 void runner_doself_force(struct runner *r, int c);
 /** @brief Symmetric force sums between cells @p ci and @p cj. */
 void runner_dopair_force(struct runner *r, int ci, int cj);
-/** @brief Gather: force sums of every particle of task cell @p tc over its neighbours. */
+/** @brief Gather: force sums of every (active) particle of task cell @p tc over its neighbours. */
 void runner_gather_force(struct runner *r, int tc);
+
+/* Time-step limiter (runner_limiter.c). */
+/**
+ * @brief Wake-ups of the particles of task cell @p tc (bins): each j's wakeup becomes the
+ * smallest new bin b_i of an active neighbour i (r_ij < γ_K h_i) with b_j > b_i + 2.
+ */
+void runner_do_limiter(struct runner *r, int tc);
 
 #endif /* REFSPH_RUNNER_H */

@@ -53,6 +53,7 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
     c->m[n] = p->m;
     c->H2[n] = H * H;
     c->Hinv[n] = own_h ? 1.0 / H : 0.0;
+    c->active[n] = engine_part_active(e, p);
     runner_density_zero(&c->dacc[n]);
     n++;
   }
@@ -81,7 +82,9 @@ static void runner_doself_density_leaf(struct runner *r, const struct cell *cell
     }
     c->dacc[a] = acc;
   }
-  for (int a = 0; a < c->n; a++) runner_density_add(&e->s.parts[c->idx[a]], &c->dacc[a]);
+  /* Only active particles take their sums (all in global mode). */
+  for (int a = 0; a < c->n; a++)
+    if (c->active[a]) runner_density_add(&e->s.parts[c->idx[a]], &c->dacc[a]);
 }
 
 /** @brief Symmetric density sums between two leaves. */
@@ -111,8 +114,10 @@ static void runner_dopair_density_leaf(struct runner *r, const struct cell *ci,
     }
     a->dacc[i] = acc;
   }
-  for (int i = 0; i < a->n; i++) runner_density_add(&e->s.parts[a->idx[i]], &a->dacc[i]);
-  for (int j = 0; j < b->n; j++) runner_density_add(&e->s.parts[b->idx[j]], &b->dacc[j]);
+  for (int i = 0; i < a->n; i++)
+    if (a->active[i]) runner_density_add(&e->s.parts[a->idx[i]], &a->dacc[i]);
+  for (int j = 0; j < b->n; j++)
+    if (b->active[j]) runner_density_add(&e->s.parts[b->idx[j]], &b->dacc[j]);
 }
 
 /** The density loop's leaf interactions, for the shared cell-tree recursion. */

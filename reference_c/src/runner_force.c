@@ -9,6 +9,7 @@
 
 #include "engine.h"
 #include "runner.h"
+#include "timeline.h"
 
 /** @brief Add accumulator @p a to particle @p p's force sums. */
 static void runner_force_add(struct part *p, const struct force_acc *a) {
@@ -17,6 +18,18 @@ static void runner_force_add(struct part *p, const struct force_acc *a) {
   f->u_dt += a->u_dt;
   f->h_dt += a->h_dt;
   f->v_sig = fmax(f->v_sig, a->v_sig);
+  if (a->min_ngb < p->min_ngb) p->min_ngb = a->min_ngb;
+}
+
+/** @brief A zeroed force accumulator (no neighbour bin yet). */
+static inline void runner_force_acc_zero(struct force_acc *a) {
+  memset(a, 0, sizeof *a);
+  a->min_ngb = TIMELINE_NO_BIN;
+}
+
+/** @brief The neighbour rule: note a force neighbour's bin @p b (bins > 0 only). */
+static inline void runner_force_ngb_bin(struct force_acc *a, int b) {
+  if (b > 0 && b < a->min_ngb) a->min_ngb = b;
 }
 
 /**
@@ -43,8 +56,10 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
     c->vy[n] = p->v_pred[1];
     c->vz[n] = p->v_pred[2];
     c->H2[n] = H * H;
+    c->bin[n] = p->time_bin;
+    c->active[n] = engine_part_active(e, p);
     iact_force_in(k, p, &c->fin[n]);
-    memset(&c->facc[n], 0, sizeof c->facc[n]);
+    runner_force_acc_zero(&c->facc[n]);
     n++;
   }
   c->n = n;
@@ -61,6 +76,8 @@ static inline void runner_force_pair(const struct kernel *k, const struct cell_g
   if (r2 == 0.0 || (r2 >= a->H2[i] && r2 >= b->H2[j])) return;
   const double dv[3] = {a->vx[i] - b->vx[j], a->vy[i] - b->vy[j], a->vz[i] - b->vz[j]};
   iact_force(k, r2, dx, dv, &a->fin[i], &b->fin[j], ai, &b->facc[j]);
+  runner_force_ngb_bin(ai, b->bin[j]);
+  runner_force_ngb_bin(&b->facc[j], a->bin[i]);
 }
 
 /** @brief Symmetric force sums of a leaf with itself. */
@@ -73,7 +90,9 @@ static void runner_doself_force_leaf(struct runner *r, const struct cell *cell) 
     for (int j = i + 1; j < c->n; j++) runner_force_pair(&e->kernel, &e->s.geom, c, i, c, j, &acc);
     c->facc[i] = acc;
   }
-  for (int i = 0; i < c->n; i++) runner_force_add(&e->s.parts[c->idx[i]], &c->facc[i]);
+  /* Only active particles take their sums (all in global mode): no reaction on others. */
+  for (int i = 0; i < c->n; i++)
+    if (c->active[i]) runner_force_add(&e->s.parts[c->idx[i]], &c->facc[i]);
 }
 
 /** @brief Symmetric force sums between two leaves. */
@@ -91,8 +110,10 @@ static void runner_dopair_force_leaf(struct runner *r, const struct cell *ci,
     for (int j = 0; j < b->n; j++) runner_force_pair(&e->kernel, &e->s.geom, a, i, b, j, &acc);
     a->facc[i] = acc;
   }
-  for (int i = 0; i < a->n; i++) runner_force_add(&e->s.parts[a->idx[i]], &a->facc[i]);
-  for (int j = 0; j < b->n; j++) runner_force_add(&e->s.parts[b->idx[j]], &b->facc[j]);
+  for (int i = 0; i < a->n; i++)
+    if (a->active[i]) runner_force_add(&e->s.parts[a->idx[i]], &a->facc[i]);
+  for (int j = 0; j < b->n; j++)
+    if (b->active[j]) runner_force_add(&e->s.parts[b->idx[j]], &b->facc[j]);
 }
 
 /** The force loop's leaf interactions, for the shared cell-tree recursion. */
@@ -127,6 +148,7 @@ static void runner_gather_force_rec(struct runner *r, const struct cell *tc, int
   for (int l = 0; l < tc->count; l++) {
     const int pi_index = (int)tc->offset + l;
     const struct part *pi = &e->s.parts[pi_index];
+    if (!engine_part_active(e, pi)) continue;
     const struct force_in *fi = &r->fin[l];
     if (!cell_within(cell_point_dist2(g, b, pi->x), fmax(fi->H, H_b) + b->dx_max)) continue;
     const double H2i = fi->H * fi->H;
@@ -141,6 +163,7 @@ static void runner_gather_force_rec(struct runner *r, const struct cell *tc, int
       const double dv[3] = {pi->v_pred[0] - c->vx[j], pi->v_pred[1] - c->vy[j],
                             pi->v_pred[2] - c->vz[j]};
       iact_nonsym_force(k, r2, dx, dv, fi, &c->fin[j], &acc);
+      runner_force_ngb_bin(&acc, c->bin[j]);
     }
     r->facc[l] = acc;
   }
@@ -151,11 +174,13 @@ void runner_gather_force(struct runner *r, int tc) {
   const struct cell *tcell = &e->s.cells[tc];
   for (int l = 0; l < tcell->count; l++) {
     iact_force_in(&e->kernel, &e->s.parts[tcell->offset + (size_t)l], &r->fin[l]);
-    memset(&r->facc[l], 0, sizeof r->facc[l]);
+    runner_force_acc_zero(&r->facc[l]);
   }
   const int slot = e->tcell_slot[tc];
   for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
     runner_gather_force_rec(r, tcell, e->ngb[q]);
-  for (int l = 0; l < tcell->count; l++)
-    runner_force_add(&e->s.parts[tcell->offset + (size_t)l], &r->facc[l]);
+  for (int l = 0; l < tcell->count; l++) {
+    struct part *p = &e->s.parts[tcell->offset + (size_t)l];
+    if (engine_part_active(e, p)) runner_force_add(p, &r->facc[l]);
+  }
 }

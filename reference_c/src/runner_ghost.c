@@ -13,6 +13,7 @@
 
 #include "engine.h"
 #include "runner.h"
+#include "timeline.h"
 
 /** @brief x^(1/d) for d = 1, 2, 3. */
 static double runner_root_dim(int d, double x) {
@@ -64,9 +65,11 @@ void runner_do_ghost(struct runner *r, int tc) {
   double half_min = INFINITY;
   for (int a = 0; a < hp->dim; a++) half_min = fmin(half_min, e->s.geom.half[a]);
 
-  int n = count;
+  /* The cell's active particles (all of them in global mode). */
+  int n = 0;
   for (int i = 0; i < count; i++) {
-    r->list[i] = first + i;
+    if (!engine_part_active(e, &parts[first + i])) continue;
+    r->list[n++] = first + i;
     r->left[i] = hp->h_min;
     r->right[i] = hp->h_max;
     parts[first + i].h_unconverged = 0;
@@ -107,6 +110,7 @@ void runner_do_ghost(struct runner *r, int tc) {
 
   for (int i = 0; i < count; i++) {
     struct part *p = &parts[first + i];
+    if (!engine_part_active(e, p)) continue;
     /* Trial radii may exceed L/2 (each neighbour still counts once, by its nearest
      * image); the solved one may not (conventions.md "Neighbours and geometry"). */
     if (k->gamma * p->h >= half_min) {
@@ -114,6 +118,7 @@ void runner_do_ghost(struct runner *r, int tc) {
       atomic_store_explicit(&e->ghost_failed, 1, memory_order_relaxed);
     }
     hydro_prepare_force(hp, p);
+    p->min_ngb = TIMELINE_NO_BIN;
     if (k->gamma * p->h > coverage) atomic_store_explicit(&e->ghost_outgrown, 1, memory_order_relaxed);
   }
   space_cell_h_max(&e->s, tc);

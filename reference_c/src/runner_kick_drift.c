@@ -8,6 +8,7 @@
 #include <stdlib.h>
 
 #include "engine.h"
+#include "timeline.h"
 
 /** Particles per block of the time-step reduction. */
 #define RUNNER_BLOCK 4096
@@ -58,18 +59,23 @@ static void runner_drift_mapper(void *chunk, size_t count, void *extra) {
   }
 }
 
-/** @brief Mapper: end force. */
+/** @brief Mapper: end force (of the active particles: all in global mode). */
 static void runner_end_force_mapper(void *chunk, size_t count, void *extra) {
   const struct runner_map_ctx *ctx = extra;
   struct part *p = chunk;
-  for (size_t i = 0; i < count; i++) hydro_end_force(&ctx->e->hp, &p[i]);
+  for (size_t i = 0; i < count; i++)
+    if (engine_part_active(ctx->e, &p[i])) hydro_end_force(&ctx->e->hp, &p[i]);
 }
 
-/** @brief Mapper: reset the force accumulators. */
+/** @brief Mapper: reset the force accumulators (of the active particles). */
 static void runner_reset_mapper(void *chunk, size_t count, void *extra) {
-  (void)extra;
+  const struct runner_map_ctx *ctx = extra;
   struct part *p = chunk;
-  for (size_t i = 0; i < count; i++) hydro_reset_acceleration(&p[i]);
+  for (size_t i = 0; i < count; i++)
+    if (engine_part_active(ctx->e, &p[i])) {
+      hydro_reset_acceleration(&p[i]);
+      p[i].min_ngb = TIMELINE_NO_BIN;
+    }
 }
 
 /** @brief Mapper: kick2 and the end-of-step P, c, v_sig. */

@@ -129,7 +129,7 @@ int scheduler_finalise(struct scheduler *s) {
     const int b = s->edges[2 * e + 1];
     s->unlocks[ta->unlock_offset + ta->nr_unlocks++] = b;
     s->tasks[b].wait_full++;
-    for (int m = 0; m < 4; m++)
+    for (int m = 0; m < 8; m++)
       if (s->phase[s->edges[2 * e]] & m) s->wait_init[b][m]++;
   }
 
@@ -279,7 +279,7 @@ static void scheduler_mark_mapper(void *chunk, size_t count, void *extra) {
     tk->tic = tk->toc = 0.0;
     tk->thread = -1;
     if (tk->skip) continue;
-    const int wait = s->wait_init[t][ctx->phases & 3];
+    const int wait = s->wait_init[t][ctx->phases & 7];
     atomic_store_explicit(&tk->wait, wait, memory_order_relaxed);
     active++;
     if (wait == 0) {
@@ -291,8 +291,64 @@ static void scheduler_mark_mapper(void *chunk, size_t count, void *extra) {
   atomic_fetch_add_explicit(&s->waiting, active, memory_order_relaxed);
 }
 
-void scheduler_run(struct scheduler *s, struct threadpool *tp, struct cell *cells, int phases,
-                   scheduler_task_fn fn, void *ctx) {
+/** Context of the marking mappers of scheduler_run_active. */
+struct scheduler_active_ctx {
+  struct scheduler *s;        /*!< the scheduler */
+  int phases;                 /*!< phase mask of the run */
+  scheduler_active_fn active; /*!< which tasks have work */
+  void *active_ctx;           /*!< its context */
+};
+
+/** @brief Mapper over tasks: skip flags of an active run, zero wait counters, count. */
+static void scheduler_active_mark_mapper(void *chunk, size_t count, void *extra) {
+  const struct scheduler_active_ctx *ctx = extra;
+  struct scheduler *s = ctx->s;
+  struct task *first = chunk;
+  int active = 0;
+  for (size_t k = 0; k < count; k++) {
+    struct task *tk = &first[k];
+    const int t = (int)(tk - s->tasks);
+    tk->skip = !(s->phase[t] & ctx->phases) || !ctx->active(ctx->active_ctx, tk);
+    tk->tic = tk->toc = 0.0;
+    tk->thread = -1;
+    atomic_store_explicit(&tk->wait, 0, memory_order_relaxed);
+    active += !tk->skip;
+  }
+  atomic_fetch_add_explicit(&s->waiting, active, memory_order_relaxed);
+}
+
+/** @brief Mapper over tasks: each task that runs adds one to its running successors' waits. */
+static void scheduler_active_count_mapper(void *chunk, size_t count, void *extra) {
+  const struct scheduler_active_ctx *ctx = extra;
+  struct scheduler *s = ctx->s;
+  const struct task *first = chunk;
+  for (size_t k = 0; k < count; k++) {
+    const struct task *tk = &first[k];
+    if (tk->skip) continue;
+    for (int q = 0; q < tk->nr_unlocks; q++) {
+      struct task *tu = &s->tasks[s->unlocks[tk->unlock_offset + q]];
+      if (!tu->skip) atomic_fetch_add_explicit(&tu->wait, 1, memory_order_relaxed);
+    }
+  }
+}
+
+/** @brief Mapper over tasks: queue the running tasks that wait for nothing. */
+static void scheduler_active_queue_mapper(void *chunk, size_t count, void *extra) {
+  const struct scheduler_active_ctx *ctx = extra;
+  struct scheduler *s = ctx->s;
+  struct task *first = chunk;
+  for (size_t k = 0; k < count; k++) {
+    struct task *tk = &first[k];
+    const int t = (int)(tk - s->tasks);
+    if (tk->skip || atomic_load_explicit(&tk->wait, memory_order_relaxed) != 0) continue;
+    uint64_t rng = s->rng ^ ((uint64_t)(t + 1) * 0x9E3779B97F4A7C15ULL);
+    scheduler_enqueue(s, &rng, t);
+  }
+}
+
+/** @brief Reset the per-run counters and set the run's cells and task body. */
+static void scheduler_run_begin(struct scheduler *s, struct cell *cells, scheduler_task_fn fn,
+                                void *ctx) {
   s->cells = cells;
   s->fn = fn;
   s->fn_ctx = ctx;
@@ -303,6 +359,28 @@ void scheduler_run(struct scheduler *s, struct threadpool *tp, struct cell *cell
   }
   s->t0 = scheduler_clock();
   atomic_store_explicit(&s->waiting, 0, memory_order_relaxed);
+}
+
+void scheduler_run_active(struct scheduler *s, struct threadpool *tp, struct cell *cells,
+                          int phases, scheduler_task_fn fn, void *ctx,
+                          scheduler_active_fn active, void *active_ctx) {
+  scheduler_run_begin(s, cells, fn, ctx);
+  struct scheduler_active_ctx mark = {s, phases, active, active_ctx};
+  const size_t n = (size_t)s->ntasks;
+  /* Each loop ends before the next starts: the skip flags are final when counted, the
+   * counts final when read. */
+  threadpool_map(tp, scheduler_active_mark_mapper, s->tasks, n, sizeof *s->tasks, 0, &mark);
+  threadpool_map(tp, scheduler_active_count_mapper, s->tasks, n, sizeof *s->tasks, 0, &mark);
+  threadpool_map(tp, scheduler_active_queue_mapper, s->tasks, n, sizeof *s->tasks, 0, &mark);
+  s->setup_time = scheduler_clock() - s->t0;
+  if (atomic_load_explicit(&s->waiting, memory_order_relaxed) == 0) return;
+  threadpool_map(tp, scheduler_runner_mapper, s->runners, (size_t)s->nqueues,
+                 sizeof *s->runners, 1, s);
+}
+
+void scheduler_run(struct scheduler *s, struct threadpool *tp, struct cell *cells, int phases,
+                   scheduler_task_fn fn, void *ctx) {
+  scheduler_run_begin(s, cells, fn, ctx);
   struct scheduler_mark_ctx mark = {s, phases};
   threadpool_map(tp, scheduler_mark_mapper, s->tasks, (size_t)s->ntasks, sizeof *s->tasks, 0,
                  &mark);

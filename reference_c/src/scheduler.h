@@ -26,6 +26,9 @@ struct threadpool;
 /** Runs one task on runner @p runner. */
 typedef void (*scheduler_task_fn)(void *ctx, int runner, struct task *t);
 
+/** Whether task @p t has work in this run (scheduler_run_active; read-only, any thread). */
+typedef int (*scheduler_active_fn)(void *ctx, const struct task *t);
+
 /** Per-runner state and counters (each written only by its runner during a run). */
 struct scheduler_runner {
   uint64_t rng;      /*!< random stream (stealing; chaos choices) */
@@ -45,7 +48,7 @@ struct scheduler {
   size_t edges_cap;        /*!< allocated pairs */
   int *unlocks;            /*!< successors of every task, contiguous per task (CSR) */
   int *phase;              /*!< phase bit of every task */
-  int (*wait_init)[4];     /*!< predecessors of each task inside phase masks 0..3 */
+  int (*wait_init)[8];     /*!< predecessors of each task inside phase masks 0..7 */
   struct queue *queues;    /*!< one per runner */
   int nqueues;             /*!< runners */
   int queues_cap;          /*!< capacity of each queue */
@@ -119,5 +122,16 @@ int scheduler_finalise(struct scheduler *s);
  */
 void scheduler_run(struct scheduler *s, struct threadpool *tp, struct cell *cells, int phases,
                    scheduler_task_fn fn, void *ctx);
+
+/**
+ * @brief scheduler_run restricted to the tasks of @p phases for which @p active says
+ * yes; the others are skipped (not run, not recorded). A task then waits only for its
+ * predecessors that run: the wait counters are counted afresh from the unlock lists
+ * (three threadpool loops: mark, count, queue).
+ * @param active predicate on a task, with its context @p active_ctx
+ */
+void scheduler_run_active(struct scheduler *s, struct threadpool *tp, struct cell *cells,
+                          int phases, scheduler_task_fn fn, void *ctx,
+                          scheduler_active_fn active, void *active_ctx);
 
 #endif /* REFSPH_SCHEDULER_H */

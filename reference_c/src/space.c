@@ -65,6 +65,13 @@ static void space_key_mapper(void *chunk, size_t count, void *extra) {
   }
 }
 
+/** @brief Mapper: put each particle at its creation index in parts_tmp. */
+static void space_index_mapper(void *chunk, size_t count, void *extra) {
+  struct space_rebuild_ctx *ctx = extra;
+  const struct part *p = chunk;
+  for (size_t i = 0; i < count; i++) ctx->s->parts_tmp[p[i].index] = p[i];
+}
+
 /** @brief Mapper over block numbers: histogram of the keys of each block. */
 static void space_count_mapper(void *chunk, size_t count, void *extra) {
   struct space_rebuild_ctx *ctx = extra;
@@ -239,6 +246,17 @@ int space_rebuild(struct space *s, struct threadpool *tp, struct error *err) {
   size_t *blocks = NULL;
   const size_t n = s->nparts;
 
+  /* Creation order first: the sorts below are stable, so the cells and the order of
+   * their particles (hence of every sum) then depend on the state alone, not on the
+   * rebuilds before; a run restarted from a snapshot sums as the first run does
+   * (docs/formats.md §2 "Restart files"). */
+  threadpool_map(tp, space_index_mapper, s->parts, n, sizeof(struct part), 0, &ctx);
+  {
+    struct part *tmp = s->parts;
+    s->parts = s->parts_tmp;
+    s->parts_tmp = tmp;
+  }
+
   /* Largest h: per-block maxima, merged in block order. */
   const size_t nhb = (n + SPACE_BLOCK - 1) / SPACE_BLOCK;
   ctx.partial = malloc(nhb * sizeof *ctx.partial);
@@ -356,7 +374,7 @@ int space_rebuild(struct space *s, struct threadpool *tp, struct error *err) {
   free(ctx.partial);
   free(blocks);
   s->nrebuilds++;
-  space_update(s, tp, false);
+  space_update(s, tp, false, 0);
   for (int k = 0; k < s->ntcells; k++) {
     struct cell *tc = &s->cells[s->tcells[k]];
     tc->reach = fmin(s->width_min, SPACE_TASK_STRETCH * s->gamma_k * tc->h_max);
@@ -382,17 +400,18 @@ fail:
 struct space_update_ctx {
   struct space *s;   /*!< the space */
   bool init_density; /*!< zero the density accumulators too */
+  int max_bin;       /*!< ... of the particles with time_bin <= max_bin */
 };
 
 /** @brief Recompute h_max and dx_max of cell @p c's subtree, bottom-up. */
-static void space_update_rec(struct space *s, int c, bool init_density) {
+static void space_update_rec(struct space *s, int c, bool init_density, int max_bin) {
   struct cell *cell = &s->cells[c];
   double h_max = 0.0, dx2_max = 0.0;
   if (cell->split) {
     double dx_max = 0.0;
     for (int b = 0; b < cell->nprogeny; b++) {
       const int ch = cell->progeny[b];
-      space_update_rec(s, ch, init_density);
+      space_update_rec(s, ch, init_density, max_bin);
       h_max = fmax(h_max, s->cells[ch].h_max);
       dx_max = fmax(dx_max, s->cells[ch].dx_max);
     }
@@ -405,7 +424,7 @@ static void space_update_rec(struct space *s, int c, bool init_density) {
     h_max = fmax(h_max, p[i].h);
     const double *d = p[i].x_diff;
     dx2_max = fmax(dx2_max, d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-    if (init_density) hydro_init_part(&p[i]);
+    if (init_density && p[i].time_bin <= max_bin) hydro_init_part(&p[i]);
   }
   cell->h_max = h_max;
   cell->dx_max = sqrt(dx2_max);
@@ -416,11 +435,11 @@ static void space_update_mapper(void *chunk, size_t count, void *extra) {
   struct space_update_ctx *ctx = extra;
   struct cell *tops = chunk;
   for (size_t i = 0; i < count; i++)
-    space_update_rec(ctx->s, (int)(&tops[i] - ctx->s->cells), ctx->init_density);
+    space_update_rec(ctx->s, (int)(&tops[i] - ctx->s->cells), ctx->init_density, ctx->max_bin);
 }
 
-bool space_update(struct space *s, struct threadpool *tp, bool init_density) {
-  struct space_update_ctx ctx = {s, init_density};
+bool space_update(struct space *s, struct threadpool *tp, bool init_density, int max_bin) {
+  struct space_update_ctx ctx = {s, init_density, max_bin};
   threadpool_map(tp, space_update_mapper, s->cells, (size_t)s->ntop, sizeof(struct cell), 0,
                  &ctx);
   double dx = 0.0;

@@ -70,11 +70,12 @@ int space_rebuild(struct space *s, struct threadpool *tp, struct error *err);
 
 /**
  * @brief Recompute every cell's h_max and dx_max from its particles (after a drift or
- * a change of x or h), optionally zeroing the density accumulators (symmetric mode).
+ * a change of x or h), optionally zeroing the density accumulators (symmetric mode)
+ * of the particles with time_bin <= @p max_bin (the active ones; INT_MAX: all).
  * @return true if some task cell's particles may now have neighbours outside the
  * cells it is paired with (γ h_max beyond space_coverage): rebuild.
  */
-bool space_update(struct space *s, struct threadpool *tp, bool init_density);
+bool space_update(struct space *s, struct threadpool *tp, bool init_density, int max_bin);
 
 /**
  * @brief Largest search radius a particle of task cell @p tc may have, given the

@@ -15,6 +15,7 @@ const char *const task_subtype_names[task_subtype_count] = {
     [task_subtype_none] = "none",
     [task_subtype_density] = "density",
     [task_subtype_force] = "force",
+    [task_subtype_limiter] = "limiter",
 };
 
 int task_lock(struct cell *cells, const struct task *t) {

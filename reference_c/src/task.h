@@ -16,7 +16,7 @@ enum task_type {
   task_type_self,     /*!< one cell with itself (symmetric mode) */
   task_type_pair,     /*!< two neighbouring cells (symmetric mode) */
   task_type_ghost,    /*!< the h solve and prepare force of one cell */
-  task_type_gather,   /*!< one cell's sums over all its neighbours (deterministic mode) */
+  task_type_gather,   /*!< one cell's sums over all its neighbours (deterministic mode; the limiter in both) */
   task_type_count     /*!< number of types */
 };
 
@@ -25,6 +25,7 @@ enum task_subtype {
   task_subtype_none = 0, /*!< ghost */
   task_subtype_density,  /*!< loop 1 */
   task_subtype_force,    /*!< loop 2 */
+  task_subtype_limiter,  /*!< time-step limiter (bins): wake-ups of a cell's particles */
   task_subtype_count     /*!< number of subtypes */
 };
 

@@ -282,6 +282,7 @@ static void run(const struct cfg *c) {
   }
   struct refsph_params p;
   refsph_params_default(&p);
+  p.integrator = REFSPH_INTEGRATOR_GLOBAL; /* this test is of the global step */
   p.dim = c->dim;
   p.kernel = c->kernel;
   p.threads = 2;

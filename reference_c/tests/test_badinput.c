@@ -50,6 +50,7 @@ int main(void) {
   if (test_make_ics(&base, test_kind_lattice, 3, box, nper, 0.0, 1) != 0) return 1;
   struct refsph_params p;
   refsph_params_default(&p);
+  p.integrator = REFSPH_INTEGRATOR_GLOBAL; /* this test is of the global step */
   const double nan = NAN;
 
   struct test_ics c = copy();

@@ -176,6 +176,7 @@ static void run_cfg(const struct cfg *c, int mode, int threads) {
   }
   struct refsph_params p;
   refsph_params_default(&p);
+  p.integrator = REFSPH_INTEGRATOR_GLOBAL; /* this test is of the global step */
   p.dim = c->dim;
   p.kernel = c->kernel;
   memcpy(p.box, c->box, sizeof p.box);
@@ -244,6 +245,7 @@ static void run_h_outgrows(int mode, double factor) {
   for (size_t i = 0; i < ics.n; i++) ics.h[i] *= factor;
   struct refsph_params p;
   refsph_params_default(&p);
+  p.integrator = REFSPH_INTEGRATOR_GLOBAL; /* this test is of the global step */
   p.mode = mode;
   p.threads = 2;
   p.max_parts_per_cell = 16;

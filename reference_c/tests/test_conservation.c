@@ -71,6 +71,7 @@ int main(void) {
       if (test_make_ics(&ics, test_kind_sod, dim, box, nper, 0.5, 9) != 0) return 1;
       struct refsph_params p;
       refsph_params_default(&p);
+      p.integrator = REFSPH_INTEGRATOR_GLOBAL; /* this test is of the global step */
       p.dim = dim;
       p.mode = mode;
       p.threads = 2;

@@ -94,6 +94,7 @@ int main(void) {
   double *ref = malloc((NSTEPS + 1) * ns * sizeof *ref), *cur = malloc(ns * sizeof *cur);
   struct refsph_params p;
   refsph_params_default(&p);
+  p.integrator = REFSPH_INTEGRATOR_GLOBAL; /* this test is of the global step */
   p.mode = REFSPH_MODE_DETERMINISTIC;
   p.max_parts_per_cell = 32;
 

@@ -64,6 +64,7 @@ static void check_div_curl(int kernel) {
     }
     struct refsph_params p;
     refsph_params_default(&p);
+    p.integrator = REFSPH_INTEGRATOR_GLOBAL; /* this test is of the global step */
     p.kernel = kernel;
     struct refsph_engine *e = test_engine(&p, &ics);
     if (e == NULL) break;

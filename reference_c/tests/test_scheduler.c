@@ -39,6 +39,7 @@ static void run(int mode, int threads, int chaos) {
   if (test_make_ics(&ics, test_kind_sod, 3, box, nper, 0.2, 11) != 0) return;
   struct refsph_params p;
   refsph_params_default(&p);
+  p.integrator = REFSPH_INTEGRATOR_GLOBAL; /* this test is of the global step */
   p.mode = mode;
   p.threads = threads;
   p.chaos = chaos;
