@@ -7,16 +7,18 @@ either, so any snapshot can restart a run. The parts live in `jaxsph.hdf5`:
 
 * `jaxsph.hdf5.layout`: the one table of ``/PartType0`` datasets
   (`HDF5_FIELDS`), the group and attribute names, snapshot file names;
-* `jaxsph.hdf5.writers`: `write_ics`, `write_snapshot`, both atomic;
-* `jaxsph.hdf5.readers`: `read_ics`, `read_snapshot`, and `ICError`, raised
-  with one line naming the file and what is wrong with it.
+* `jaxsph.hdf5.writers`: `write_ics`, `write_snapshot` (both atomic) and
+  `snapshot_velocities` (what ``Velocities`` holds in either integrator);
+* `jaxsph.hdf5.readers`: `read_ics`, `read_snapshot`, `is_restart_file` (a
+  snapshot that holds the whole state, from which a run continues bit for bit),
+  and `ICError`, raised with one line naming the file and what is wrong with it.
 """
 
 from jaxsph.hdf5.layout import HDF5_FIELDS, N_PART_TYPES, HDF5Field, list_fields, snapshot_path
-from jaxsph.hdf5.readers import ICError, read_ics, read_snapshot
-from jaxsph.hdf5.writers import write_ics, write_snapshot
+from jaxsph.hdf5.readers import ICError, is_restart_file, read_ics, read_snapshot
+from jaxsph.hdf5.writers import snapshot_velocities, write_ics, write_snapshot
 from jaxsph.units import HDF5_UNIT_NAMES
 
 __all__ = ["HDF5_FIELDS", "HDF5Field", "HDF5_UNIT_NAMES", "ICError", "N_PART_TYPES",
-           "list_fields", "read_ics", "read_snapshot", "snapshot_path", "write_ics",
-           "write_snapshot"]
+           "is_restart_file", "list_fields", "read_ics", "read_snapshot", "snapshot_path",
+           "snapshot_velocities", "write_ics", "write_snapshot"]

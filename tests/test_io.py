@@ -56,7 +56,7 @@ def assert_fields_equal(a, b, names):
 def test_table_covers_every_particle_field_once():
     fields = [r.field for r in io.HDF5_FIELDS]
     assert len(fields) == len(set(fields))
-    assert set(fields) == set(PARTICLE_FIELDS) | {"entropy"}
+    assert set(fields) == set(PARTICLE_FIELDS) | {"entropy", "v_snapshot"}
     datasets = [r.dataset for r in io.HDF5_FIELDS]
     assert len(datasets) == len(set(datasets))
     ic = {r.field: r.ic_dataset for r in io.HDF5_FIELDS if r.ic_dataset}
@@ -71,6 +71,14 @@ def test_table_formats_md_names():
     assert names["entropy"] == "Entropies" and names["a_hydro"] == "Accelerations"
     assert names["u_dt"] == "InternalEnergyRates" and names["h_dt"] == "SmoothingLengthRates"
     assert names["v_sig"] == "SignalVelocities"
+    # The restart datasets (formats.md §2): v is the predicted velocity; Velocities holds
+    # the velocity at the snapshot time (timebins.md §7 with bins).
+    assert names["v"] == "PredictedVelocities" and names["v_snapshot"] == "Velocities"
+    assert names["v_full"] == "FullVelocities" and names["u_full"] == "FullInternalEnergies"
+    assert names["time_bin"] == "TimeBins"
+    dtypes = {r.field: r.dtype for r in io.HDF5_FIELDS}
+    assert dtypes["time_bin"] == "i1" and dtypes["id"] == "u8"
+    assert {d for f, d in dtypes.items() if f not in ("time_bin", "id")} == {"f8"}
 
 
 def test_entropy_exponents_follow_gamma():

@@ -145,6 +145,7 @@ def test_snapshots_evenly_spaced_and_progress(refsph, tmp_path):
 
 def test_snapshot_contents_and_swiftsimio(refsph, tmp_path):
     swiftsimio = pytest.importorskip("swiftsimio")
+    unyt = pytest.importorskip("unyt")
     a = ic_arrays()
     ics = write_ics(tmp_path / "ics.hdf5", a)
     proc = run(refsph, "--ics", ics, "--t-end", 0.01, "--out", tmp_path, "--quiet")
@@ -167,7 +168,8 @@ def test_snapshot_contents_and_swiftsimio(refsph, tmp_path):
         for name in ("Coordinates", "Velocities", "Masses", "SmoothingLengths",
                      "InternalEnergies", "Densities", "Pressures", "Entropies", "ParticleIDs",
                      "Accelerations", "InternalEnergyRates", "SmoothingLengthRates",
-                     "SignalVelocities"):
+                     "SignalVelocities", "PredictedVelocities", "FullVelocities",
+                     "FullInternalEnergies", "TimeBins"):
             assert name in gas, f"snapshot lacks {name}"
             for attr in ("U_M exponent", "U_L exponent", "U_t exponent", "U_I exponent",
                          "U_T exponent", "a-scale exponent", "h-scale exponent",
@@ -180,12 +182,29 @@ def test_snapshot_contents_and_swiftsimio(refsph, tmp_path):
         np.testing.assert_allclose(gas["Pressures"][...], (gamma - 1) * rho
                                    * gas["InternalEnergies"][...], rtol=1e-12)
         assert f["Parameters"].attrs["kernel"] == b"cubic_spline"
+        # The restart attributes and datasets (formats.md §2 "Restart files").
+        hdr = f["Header"].attrs
+        assert hdr["Integrator"] == b"bins" and f["Parameters"].attrs["integrator"] == b"bins"
+        assert hdr["IntegerTime"].dtype == np.int64 and hdr["IntegerTime"][0] == 2**57
+        assert hdr["TimeLineBegin"][0] == 0.0 and hdr["TimeLineEnd"][0] == 0.01
+        assert gas["TimeBins"].dtype == np.int8 and gas["TimeBins"].shape == (N_1D,)
+        assert np.all((gas["TimeBins"][...] >= 1) & (gas["TimeBins"][...] <= 56))
+        for name in ("PredictedVelocities", "FullVelocities"):
+            assert gas[name].shape == (N_1D, 3) and np.all(gas[name][:, 1:] == 0)
+    # swiftsimio reads the new datasets too, with their units (TimeBins dimensionless).
+    assert str(data.gas.predicted_velocities.units) == "cm/s"
+    assert str(data.gas.full_velocities.units) == "cm/s"
+    assert str(data.gas.full_internal_energies.units) == "cm**2/s**2"
+    assert data.gas.time_bins.units == unyt.dimensionless
+    np.testing.assert_array_equal(np.asarray(data.gas.time_bins.value),
+                                  h5py.File(path, "r")["PartType0/TimeBins"][...])
 
 
 def test_fixed_steps_and_restart_from_snapshot(refsph, tmp_path):
     ics = write_ics(tmp_path / "ics.hdf5")
+    # A fixed dt is a global-step run (a time-bin run takes the steps of its bins).
     proc = run(refsph, "--ics", ics, "--steps", 3, "--dt", 1e-3, "--out", tmp_path / "a",
-               "--quiet")
+               "--quiet", "--set", "integrator=global")
     assert proc.returncode == 0, proc.stderr
     names, times = snapshot_times(tmp_path / "a")
     assert names == ["snapshot_0000.hdf5", "snapshot_0001.hdf5"]
@@ -201,13 +220,16 @@ def test_fixed_steps_and_restart_from_snapshot(refsph, tmp_path):
     assert proc.returncode == 2 and "start time" in one_line_error(proc)
 
 
-def test_deterministic_mode_thread_invariant(refsph, tmp_path):
+@pytest.mark.parametrize("integrator", ["global", "bins"])
+def test_deterministic_mode_thread_invariant(refsph, tmp_path, integrator):
     ics = write_ics(tmp_path / "ics.hdf5")
     outs = []
+    # A time-bin run needs its time line (--t-end); both stop after 5 steps.
+    end = ["--t-end", 0.05] if integrator == "bins" else []
     for threads in (1, 3):
         out = tmp_path / f"t{threads}"
-        proc = run(refsph, "--ics", ics, "--steps", 5, "--threads", threads, "--mode",
-                   "deterministic", "--out", out, "--quiet")
+        proc = run(refsph, "--ics", ics, "--steps", 5, *end, "--threads", threads, "--mode",
+                   "deterministic", "--out", out, "--quiet", "--set", f"integrator={integrator}")
         assert proc.returncode == 0, proc.stderr
         with h5py.File(out / "snapshot_0001.hdf5", "r") as f:
             outs.append({k: f["PartType0"][k][...] for k in f["PartType0"]})
@@ -335,6 +357,17 @@ def test_truncated_missing_and_foreign_files_exit_2(refsph, tmp_path):
     pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--set", "eta=-1"], "eta",
                  id="set-eta-negative"),
     pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--out"], "--out", id="no-value"),
+    pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--set", "integrator=foo"],
+                 "--set integrator: 'foo' must be bins or global", id="set-integrator"),
+    pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--set", "limiter=on"], "limiter",
+                 id="set-limiter"),
+    pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--set", "dt_min=-1"], "dt_min",
+                 id="set-dt-min"),
+    pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--dt", "1e-3"],
+                 "a fixed dt needs integrator = global", id="dt-with-bins"),
+    pytest.param(["--ics", "{ics}", "--steps", "3"], "--t-end", id="bins-without-t-end"),
+    pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--log", "{file}/log.txt"], "--log",
+                 id="log-unwritable"),
     pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--out", "{file}"], "not a directory",
                  id="out-is-file"),
 ])
@@ -347,3 +380,127 @@ def test_bad_usage_exit_2(refsph, tmp_path, args, words):
     assert proc.returncode == 2, (args, proc.returncode, proc.stderr)
     assert words in one_line_error(proc)
     assert not glob.glob(str(tmp_path / "snapshot_*.hdf5"))
+
+
+# --------------------------------------------------------------------------- time bins
+
+
+def shock_arrays(n=128):
+    """A 1D periodic lattice with a pressure jump (u = 1 | 0.1): bins spread over 3-4 levels."""
+    a = ic_arrays(n)
+    a["v"][:] = 0.0
+    a["u"] = np.where(a["x"][:, 0] < 0.5 * BOX_1D, 1.0, 0.1)
+    return a
+
+
+def read_log(path):
+    lines = path.read_text().splitlines()
+    assert lines[0] == "# step time dt bin_min bin_max updates wakeups"
+    rows = [line.split() for line in lines[1:]]
+    assert rows and all(len(r) == 7 for r in rows), lines[:3]
+    return [(int(r[0]), float(r[1]), float(r[2]), int(r[3]), int(r[4]), int(r[5]), int(r[6]))
+            for r in rows]
+
+
+def steps_of(proc):
+    """The step count of refsph's closing line `refsph: N steps, ...`."""
+    line = [x for x in proc.stdout.splitlines() if x.startswith("refsph: ") and " steps," in x]
+    assert len(line) == 1, proc.stdout
+    return int(line[0].split()[1])
+
+
+@pytest.mark.parametrize("integrator, threads, mode", [
+    ("global", 1, "symmetric"), ("bins", 1, "symmetric"), ("bins", 2, "deterministic"),
+    ("global", 2, "deterministic")])
+def test_restart_continues_bit_for_bit(refsph, tmp_path, integrator, threads, mode):
+    """A run restarted from its middle snapshot ends bit for bit where the first one ends."""
+    ics = write_ics(tmp_path / "ics.hdf5", shock_arrays())
+    # Output times 0.1/3 and 0.2/3 lie between step ticks: the output drifts there.
+    common = ["--t-end", 0.1, "--snapshots", 4, "--threads", threads, "--mode", mode, "--quiet"]
+    proc = run(refsph, "--ics", ics, *common, "--out", tmp_path / "a", "--log",
+               tmp_path / "a.log", "--set", f"integrator={integrator}")
+    assert proc.returncode == 0, proc.stderr
+    middle = tmp_path / "a" / "snapshot_0001.hdf5"
+    with h5py.File(middle, "r") as f:
+        assert f["Header"].attrs["Integrator"] == integrator.encode()
+        t_mid = float(f["Header"].attrs["Time"][0])
+        tick = int(f["Header"].attrs["IntegerTime"][0])
+    if integrator == "global":
+        assert t_mid == 0.1 / 3  # the step lands on it
+    else:  # the time of its tick trunc((t_o - t_begin) / tau), off the steps (timebins.md §7)
+        assert tick == int((0.1 / 3 - 0.0) / (0.1 / 2**57)) and tick % 2**20 != 0
+        assert t_mid == pytest.approx(0.1 / 3, rel=1e-15)
+    # The same command on the snapshot: the integrator and the time line come from it.
+    proc = run(refsph, "--ics", middle, *common, "--out", tmp_path / "b", "--log",
+               tmp_path / "b.log")
+    assert proc.returncode == 0, proc.stderr
+    names, times = snapshot_times(tmp_path / "b")
+    _, times_a = snapshot_times(tmp_path / "a")
+    assert names == ["snapshot_0001.hdf5", "snapshot_0002.hdf5", "snapshot_0003.hdf5"]
+    assert times == times_a[1:]
+    for k in (2, 3):
+        assert_same_snapshot(tmp_path / "a" / f"snapshot_000{k}.hdf5",
+                             tmp_path / "b" / f"snapshot_000{k}.hdf5")
+    # The restarted run takes the steps the first one took after the snapshot.
+    first, again = read_log(tmp_path / "a.log"), read_log(tmp_path / "b.log")
+    after = [r[1:] for r in first if r[1] > t_mid]
+    assert after == [r[1:] for r in again]
+    if integrator == "bins":
+        assert len({r[3] for r in first}) >= 2, "expected more than one active bin level"
+
+
+def assert_same_snapshot(path_a, path_b):
+    """Every dataset and the state's header attributes of two snapshots are bitwise equal."""
+    with h5py.File(path_a, "r") as fa, h5py.File(path_b, "r") as fb:
+        assert sorted(fa["PartType0"]) == sorted(fb["PartType0"])
+        for name in fa["PartType0"]:
+            a, b = fa["PartType0"][name][...], fb["PartType0"][name][...]
+            assert a.dtype == b.dtype and np.array_equal(a, b), name
+        for key in ("Time", "TimeStep", "IntegerTime", "TimeLineBegin", "TimeLineEnd",
+                    "Integrator"):
+            a, b = np.asarray(fa["Header"].attrs[key]), np.asarray(fb["Header"].attrs[key])
+            assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), key
+
+
+def test_restart_keeps_its_integrator(refsph, tmp_path):
+    ics = write_ics(tmp_path / "ics.hdf5")
+    proc = run(refsph, "--ics", ics, "--t-end", 0.01, "--out", tmp_path / "a", "--quiet",
+               "--set", "integrator=global")
+    assert proc.returncode == 0, proc.stderr
+    snap = tmp_path / "a" / "snapshot_0001.hdf5"
+    proc = run(refsph, "--ics", snap, "--t-end", 0.02, "--out", tmp_path / "b",
+               "--set", "integrator=bins")
+    assert proc.returncode == 2 and "integrator = global" in one_line_error(proc)
+    # A time-bin restart continues on its own time line: another end is refused.
+    proc = run(refsph, "--ics", ics, "--t-end", 0.01, "--out", tmp_path / "c", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    proc = run(refsph, "--ics", tmp_path / "c" / "snapshot_0000.hdf5", "--t-end", 0.02,
+               "--out", tmp_path / "d")
+    assert proc.returncode == 2 and "time line" in one_line_error(proc)
+
+
+@pytest.mark.parametrize("integrator", ["bins", "global"])
+def test_log_one_line_per_step(refsph, tmp_path, integrator):
+    ics = write_ics(tmp_path / "ics.hdf5", shock_arrays())
+    log = tmp_path / "steps.log"
+    proc = run(refsph, "--ics", ics, "--t-end", 0.05, "--out", tmp_path / "o", "--log", log,
+               "--set", f"integrator={integrator}")
+    assert proc.returncode == 0, proc.stderr
+    rows = read_log(log)
+    assert len(rows) == steps_of(proc)
+    assert [r[0] for r in rows] == list(range(1, len(rows) + 1))
+    times = np.array([r[1] for r in rows])
+    assert np.all(np.diff(times) > 0) and times[-1] == 0.05
+    np.testing.assert_allclose(np.sum([r[2] for r in rows]), 0.05, rtol=1e-12)
+    progress = [x for x in proc.stdout.splitlines() if x.startswith("step ")]
+    assert len(progress) == len(rows) and all(" active = " in x for x in progress)
+    n = shock_arrays()["x"].shape[0]
+    for _, _, dt, bmin, bmax, updates, woken in rows:
+        assert dt > 0 and woken >= 0
+        if integrator == "global":
+            assert (bmin, bmax, updates, woken) == (0, 0, n, 0)
+        else:
+            assert 1 <= bmin <= bmax <= 56 and 1 <= updates <= n
+    if integrator == "bins":
+        assert rows[-1][4] == 56 and rows[-1][5] == n, "every particle is active at t_end"
+        assert any(r[5] < n for r in rows), "no step had an inactive particle"

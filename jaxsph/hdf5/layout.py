@@ -34,8 +34,10 @@ class HDF5Field(NamedTuple):
     Attributes
     ----------
     field : str
-        The particle field (``state.PARTICLE_FIELDS``), or ``entropy`` (written
-        only, from ``u`` and ``rho``).
+        The particle field (``state.PARTICLE_FIELDS``), or one of the `WRITTEN_ONLY`
+        rows: ``entropy`` (from ``u`` and ``rho``) and ``v_snapshot`` (the velocity
+        at the snapshot time, ``Velocities``: `v` with one global step, the time-bin
+        output velocity of ``docs/timebins.md`` §7 with bins).
     dataset : str
         The ``/PartType0`` dataset name in snapshots.
     ic_dataset : str or None
@@ -49,6 +51,8 @@ class HDF5Field(NamedTuple):
         A = P / rho^gamma, have them).
     description : str
         The dataset's ``Description`` attribute.
+    dtype : str
+        The dataset's type in the file: ``f8``, ``u8`` (ids) or ``i1`` (time bins).
     """
 
     field: str
@@ -57,6 +61,7 @@ class HDF5Field(NamedTuple):
     exponents: tuple[float, float, float, float, float]
     gamma_exponents: tuple[float, float, float, float, float]
     description: str
+    dtype: str = "f8"
 
     def unit_exponents(self, gamma: float = PARAM_DEFAULTS["gamma"]) -> tuple[float, ...]:
         """Return the unit exponents for adiabatic index ``gamma``."""
@@ -67,26 +72,30 @@ class HDF5Field(NamedTuple):
 _NO_UNITS = (0, 0, 0, 0, 0)
 
 
-def _row(field, dataset, ic, exps, desc, gexps=_NO_UNITS) -> HDF5Field:
+def _row(field, dataset, ic, exps, desc, gexps=_NO_UNITS, dtype="f8") -> HDF5Field:
     return HDF5Field(field, dataset, ic, tuple(float(e) for e in exps),
-                     tuple(float(e) for e in gexps), desc)
+                     tuple(float(e) for e in gexps), desc, dtype)
 
 
 #: The one table of ``/PartType0`` datasets: field, snapshot name, IC name, unit
-#: exponents (U_M, U_L, U_t, U_I, U_T), description. Snapshots hold every row,
-#: initial conditions the rows with an IC name.
+#: exponents (U_M, U_L, U_t, U_I, U_T), description, file type. Snapshots hold every
+#: row, initial conditions the rows with an IC name (``v`` is ``Velocities`` there and
+#: ``PredictedVelocities`` in a snapshot, whose ``Velocities`` is ``v_snapshot``).
 HDF5_FIELDS: tuple[HDF5Field, ...] = (
     _row("x", "Coordinates", "Coordinates", (0, 1, 0, 0, 0),
          "Co-moving positions of the particles"),
-    _row("v", "Velocities", "Velocities", (0, 1, -1, 0, 0),
-         "Peculiar velocities of the particles at the snapshot time"),
+    _row("v", "PredictedVelocities", "Velocities", (0, 1, -1, 0, 0),
+         "Predicted velocities of the particles (what the density and force loops read)"),
     _row("m", "Masses", "Masses", (1, 0, 0, 0, 0), "Masses of the particles"),
     _row("h", "SmoothingLengths", "SmoothingLength", (0, 1, 0, 0, 0),
          "Smoothing lengths h = 2 sigma of the kernel (Dehnen & Aly 2012); "
          "support radius gamma_K h"),
     _row("u", "InternalEnergies", "InternalEnergy", (0, 2, -2, 0, 0),
          "Specific internal energies of the particles"),
-    _row("id", "ParticleIDs", "ParticleIDs", _NO_UNITS, "Unique IDs of the particles"),
+    _row("id", "ParticleIDs", "ParticleIDs", _NO_UNITS, "Unique IDs of the particles",
+         dtype="u8"),
+    _row("v_snapshot", "Velocities", None, (0, 1, -1, 0, 0),
+         "Peculiar velocities of the particles at the snapshot time"),
     _row("rho", "Densities", None, (1, -3, 0, 0, 0), "Densities of the particles"),
     _row("pressure", "Pressures", None, (1, -1, -2, 0, 0),
          "Pressures P = (gamma - 1) rho u of the particles"),
@@ -117,12 +126,25 @@ HDF5_FIELDS: tuple[HDF5Field, ...] = (
          "Grad-h terms f_i = phi_i (d rho_i / d h) / (1 + G_i), equations.md section 3"),
     _row("balsara", "BalsaraViscosities", None, _NO_UNITS,
          "Balsara-weighted viscosity parameters alpha B_i"),
+    _row("v_full", "FullVelocities", None, (0, 1, -1, 0, 0),
+         "Full-step velocities the kicks advance (timebins.md v-hat; equal to the predicted "
+         "ones between global steps)"),
+    _row("u_full", "FullInternalEnergies", None, (0, 2, -2, 0, 0),
+         "Full-step specific internal energies the kicks advance (timebins.md u-hat)"),
+    _row("time_bin", "TimeBins", None, _NO_UNITS,
+         "Time bins of the particles: steps of 2^(bin+1) ticks (0: none yet)", dtype="i1"),
 )
+
+#: Rows written from other fields, not read back into the State.
+WRITTEN_ONLY = ("entropy", "v_snapshot")
 
 #: The rows an initial-conditions file holds (those with an IC name).
 IC_ROWS = tuple(f for f in HDF5_FIELDS if f.ic_dataset is not None)
 #: The rows read back from a snapshot into the State (every particle field).
-STATE_ROWS = tuple(f for f in HDF5_FIELDS if f.field != "entropy")
+STATE_ROWS = tuple(f for f in HDF5_FIELDS if f.field not in WRITTEN_ONLY)
+#: The ``/Header`` attributes a restart file has beyond those of any snapshot
+#: (``formats.md`` §2 "Restart files").
+RESTART_ATTRS = ("Integrator", "IntegerTime", "TimeLineBegin", "TimeLineEnd", "TimeStep")
 
 
 def snapshot_path(directory, index: int, base: str = "snapshot") -> str:

@@ -16,8 +16,9 @@ import numpy as np
 
 from jaxsph import checks
 from jaxsph.checks import InputError
-from jaxsph.hdf5.layout import GAS_GROUP, IC_ROWS, STATE_ROWS
+from jaxsph.hdf5.layout import GAS_GROUP, HDF5_FIELDS, IC_ROWS, RESTART_ATTRS, STATE_ROWS
 from jaxsph.oracle.state import PARAM_DEFAULTS
+from jaxsph.oracle.timeline import MAX_TICKS
 from jaxsph.units import CGS, UnitSystem
 
 
@@ -432,14 +433,118 @@ def _params_from(parameters: dict):
         return None
 
 
+#: The time-line attributes of ``/Header`` (restart files) and their defaults.
+_TIMELINE_ATTRS = (("TimeLineBegin", "time_begin"), ("TimeLineEnd", "time_end"))
+
+
+def is_restart_file(path) -> bool:
+    """Return whether ``path`` is a restart file (``formats.md`` §2 "Restart files").
+
+    A restart file is a snapshot that holds the whole state: every dataset of
+    `HDF5_FIELDS` in ``/PartType0`` (``PredictedVelocities``, ``FullVelocities``,
+    ``FullInternalEnergies``, ``TimeBins`` among them) and the ``/Header``
+    attributes ``Integrator``, ``IntegerTime``, ``TimeLineBegin``, ``TimeLineEnd``
+    and ``TimeStep``; both engines write one at every output, and a run given one
+    as initial conditions continues from it without initialising (the C twin is
+    ``io_is_restart`` of ``reference_c/src/io.h``). Only the names are looked at:
+    `read_snapshot` checks the values. A file that cannot be opened is not one.
+    """
+    import h5py
+
+    try:
+        with h5py.File(os.fspath(path), "r") as f:
+            hdr, gas = f.get("Header"), f.get(GAS_GROUP)
+            if not isinstance(hdr, h5py.Group) or not isinstance(gas, h5py.Group):
+                return False
+            return (all(name in hdr.attrs for name in RESTART_ATTRS)
+                    and all(row.dataset in gas for row in HDF5_FIELDS))
+    except _LIBRARY_ERRORS:
+        return False
+
+
+def _read_restart_header(path, hdr) -> dict:
+    """Read ``Integrator``, ``IntegerTime`` and the time line of ``/Header`` (when present)."""
+    out = {"integrator": None, "tick": 0, "time_begin": np.nan, "time_end": np.nan}
+    integ = _attr(path, hdr, "Integrator", required=False)
+    if integ is not None:
+        if isinstance(integ, np.ndarray) and integ.size == 1:
+            integ = integ.reshape(-1)[0]
+        if isinstance(integ, bytes):
+            integ = integ.decode("utf-8", "replace")
+        if integ not in ("bins", "global"):
+            raise _fail(path, f"/Header attribute Integrator is {integ!r}, must be 'bins' or "
+                              "'global'", field="integrator")
+        out["integrator"] = integ
+    tick = _attr(path, hdr, "IntegerTime", required=False)
+    if tick is not None:
+        t = _ints(path, "/Header attribute IntegerTime", tick)
+        if t.size != 1 or not 0 <= t[0] <= MAX_TICKS:
+            raise _fail(path, f"/Header attribute IntegerTime is {t.tolist()}, must be one "
+                              f"integer from 0 to 2^57", field="tick")
+        out["tick"] = int(t[0])
+    for name, key in _TIMELINE_ATTRS:
+        val = _attr(path, hdr, name, required=False)
+        if val is None:
+            continue
+        arr = np.atleast_1d(np.asarray(val))
+        if arr.size != 1 or arr.dtype.kind not in "iuf":
+            raise _fail(path, f"/Header attribute {name} is {_show(arr)}, must be one number "
+                              "(NaN: no time line)", field=key)
+        out[key] = float(arr[0])
+    begin, end = out["time_begin"], out["time_end"]
+    if not (np.isnan(begin) and np.isnan(end)) and not (
+            np.isfinite(begin) and np.isfinite(end) and end > begin):
+        raise _fail(path, f"/Header attributes TimeLineBegin, TimeLineEnd are {begin}, {end}: "
+                          "must be finite with TimeLineEnd > TimeLineBegin (or both NaN: no "
+                          "time line)", field="time_begin")
+    return out
+
+
+def _read_state_rows(path, gas, n: int, a: dict, box, dim: int, kernel: str):
+    """Read every state row of the table that the IC arrays ``a`` lack (0 / defaults if absent).
+
+    ``PredictedVelocities`` replaces ``a["v"]`` (checked like the IC velocities);
+    the other fields are taken as they are, so that the last snapshot of a failed
+    run can still be read.
+    """
+    derived, absent = {}, []
+    for row in STATE_ROWS:
+        if row.field in a and row.field != "v":
+            continue
+        cols = 3 if row.field in ("v", "a_hydro", "rot_v", "v_full") else None
+        kind = "i" if row.dtype.startswith("i") else "f"
+        data, where = _dataset(path, gas, (row.dataset,), n, cols, kind, required=False)
+        if data is None:
+            if row.field != "v":
+                absent.append(row.field)
+            continue
+        if row.field == "v":  # checked as the IC velocities are; the rest as they are
+            try:
+                checks.check_particles(a["x"], data, a["m"], a["h"], a["u"], a["id"],
+                                       box, dim, kernel)
+            except InputError as err:
+                raise _fail(path, f"{where}: {err}", field=err.field,
+                            particle_id=err.particle_id) from None
+        if row.field == "v":
+            a["v"] = data  # the predicted velocity, not the snapshot's Velocities
+        else:
+            derived[row.field] = data
+    return derived, absent
+
+
 def read_snapshot(path):
     """Read a snapshot written by `write_snapshot` (or by SWIFT) back into a State.
 
     The IC fields are required and checked as in `read_ics`; every other particle
     field of `HDF5_FIELDS` is read when present and 0 otherwise (SWIFT snapshots
-    lack most of them). ``dt`` and ``error`` come from the header attributes
-    ``TimeStep`` (default inf) and ``ErrorCode`` (default 0). A file written by
-    `write_snapshot` gives the state back exactly.
+    lack most of them; ``v_full`` and ``u_full`` default to ``v`` and ``u``).
+    ``v`` is ``PredictedVelocities`` when the file has it (``Velocities`` holds
+    the velocity at the snapshot time, ``formats.md`` §2), else ``Velocities``.
+    ``dt``, ``error``, ``tick`` and the time line come from the header attributes
+    ``TimeStep`` (default inf), ``ErrorCode`` (default 0), ``IntegerTime``
+    (default 0), ``TimeLineBegin`` and ``TimeLineEnd`` (default NaN). A file
+    written by `write_snapshot` gives the state back exactly; it is a restart file
+    (`is_restart_file`).
 
     Parameters
     ----------
@@ -449,13 +554,15 @@ def read_snapshot(path):
     Returns
     -------
     state : State
-        Every particle field, ``t``, ``dt`` and ``error``.
+        Every particle field and every scalar of the state.
     meta : dict
         As `read_ics`, plus ``params`` (`Params` rebuilt from ``/Parameters``,
         ``None`` if the file was not written by jaxsph), ``parameters`` and
         ``hydro_scheme`` (the groups' attributes as dicts), ``gamma`` (the
-        adiabatic index used for ``Entropies``, 5/3 if absent) and ``absent``
-        (the fields not in the file, set to 0).
+        adiabatic index used for ``Entropies``, 5/3 if absent), ``absent``
+        (the fields not in the file, set to 0 or their defaults), ``integrator``
+        (``/Header Integrator``, ``None`` if absent) and ``restart`` (whether the
+        file is a restart file).
     """
     import jax.numpy as jnp
 
@@ -470,16 +577,9 @@ def read_snapshot(path):
         kernel = parameters.get("kernel", "cubic_spline")
         gas, a = _read_ic_arrays(path, f, hdr, kernel if kernel in checks.KERNELS
                                  else "cubic_spline")
-        derived, absent = {}, []
-        for row in STATE_ROWS:
-            if row.field in a:
-                continue
-            cols = 3 if row.field in ("a_hydro", "rot_v") else None
-            data, _ = _dataset(path, gas, (row.dataset,), hdr["n"], cols, "f", required=False)
-            if data is None:
-                absent.append(row.field)
-            else:
-                derived[row.field] = data
+        derived, absent = _read_state_rows(path, gas, hdr["n"], a, hdr["box"], hdr["dim"],
+                                           kernel if kernel in checks.KERNELS
+                                           else "cubic_spline")
         dt = np.atleast_1d(np.asarray(_attr(path, hdr["header"], "TimeStep", required=False,
                                             default=np.inf)))
         if dt.size != 1 or dt.dtype.kind not in "iuf" or np.isnan(dt[0]) or not dt[0] > 0:
@@ -492,13 +592,21 @@ def read_snapshot(path):
             raise _fail(path, f"/Header attribute ErrorCode is {err.tolist()}, must be one "
                               "integer in [0, 2^31)", field="error")
         err = err[0]
+        line = _read_restart_header(path, hdr["header"])
+        with _guard(path, "/Header"):
+            restart = (all(name in hdr["header"].attrs for name in RESTART_ATTRS)
+                       and all(row.dataset in gas for row in HDF5_FIELDS))
     state = State.from_arrays(a["x"], a["v"], a["m"], a["h"], a["u"], id=a["id"], t=hdr["time"],
                               **derived)
     state = state.replace(dt=jnp.asarray(dt, dtype=jnp.float64),
-                          error=jnp.asarray(int(err), dtype=jnp.int32))
+                          error=jnp.asarray(int(err), dtype=jnp.int32),
+                          tick=jnp.asarray(line["tick"], dtype=jnp.int64),
+                          time_begin=jnp.asarray(line["time_begin"], dtype=jnp.float64),
+                          time_end=jnp.asarray(line["time_end"], dtype=jnp.float64))
     meta = _meta(hdr)
     gamma = _real_scalar(path, "/HydroScheme attribute Adiabatic index",
                          hydro.get("Adiabatic index", PARAM_DEFAULTS["gamma"]), field="gamma")
     meta.update(params=_params_from(parameters), parameters=parameters, hydro_scheme=hydro,
-                gamma=gamma, absent=tuple(absent))
+                gamma=gamma, absent=tuple(absent), integrator=line["integrator"],
+                restart=bool(restart))
     return state, meta

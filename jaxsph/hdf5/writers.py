@@ -30,6 +30,7 @@ from jaxsph.hdf5.layout import (
     STATE_ROWS,
     HDF5Field,
 )
+from jaxsph.oracle import timeline
 from jaxsph.oracle.kernels import kernel_gamma
 from jaxsph.oracle.state import PARAM_DEFAULTS
 from jaxsph.units import CGS, UnitSystem
@@ -52,17 +53,20 @@ def _arr1(value, dtype=np.float64) -> np.ndarray:
     return np.atleast_1d(np.asarray(value, dtype=dtype))
 
 
+#: The particle fields with 3 components.
+_VECTORS = ("x", "v", "a_hydro", "rot_v", "v_full")
+
+
 def _state_arrays(state) -> dict[str, np.ndarray]:
-    """Return the particle fields, ``t``, ``dt`` and ``error`` of ``state`` as numpy arrays."""
+    """Return the particle fields and the scalars of ``state`` as numpy arrays."""
     out = {}
     for row in STATE_ROWS:
         out[row.field] = np.asarray(getattr(state, row.field))
-    out["t"] = np.asarray(state.t)
-    out["dt"] = np.asarray(state.dt)
-    out["error"] = np.asarray(state.error)
+    for name in ("t", "dt", "error", "tick", "time_begin", "time_end"):
+        out[name] = np.asarray(getattr(state, name))
     n = out["x"].shape[0] if out["x"].ndim == 2 else -1
     for row in STATE_ROWS:
-        want = (n, 3) if row.field in ("x", "v", "a_hydro", "rot_v") else (n,)
+        want = (n, 3) if row.field in _VECTORS else (n,)
         if out[row.field].shape != want:
             raise InputError(f"state.{row.field} has shape {out[row.field].shape}, must be {want}",
                              field=row.field)
@@ -160,8 +164,13 @@ def write_snapshot(path, state, params, *, time: float | None = None,
 
     Every particle field of ``state`` is written (the table `HDF5_FIELDS`),
     plus ``Entropies`` = (gamma - 1) u rho^(1 - gamma) (0 where rho = 0, i.e. in
-    an uninitialised state). ``state.dt`` and ``state.error`` go to the header
-    attributes ``TimeStep`` and ``ErrorCode``, so `read_snapshot` gives the state
+    an uninitialised state) and ``Velocities`` = `snapshot_velocities` (the
+    predicted v with one global step, the output velocity of
+    ``docs/timebins.md`` §7 with bins). ``state.dt``, ``state.error``,
+    ``state.tick`` and the time line go to the header attributes ``TimeStep``,
+    ``ErrorCode``, ``IntegerTime``, ``TimeLineBegin`` and ``TimeLineEnd``, with
+    ``Integrator`` = ``params.integrator``: the file is a restart file
+    (`jaxsph.hdf5.readers.is_restart_file`) and `read_snapshot` gives the state
     back exactly. The values are written as they are (no check), so that the
     last snapshot of a failed run can still be inspected.
 
@@ -191,14 +200,50 @@ def write_snapshot(path, state, params, *, time: float | None = None,
     gamma = float(params.gamma)
     time = float(arrs["t"]) if time is None else float(time)
     arrs["entropy"] = _entropies(arrs["rho"], arrs["u"], gamma)
+    integrator = str(getattr(params, "integrator", "global"))
+    arrs["v_snapshot"] = snapshot_velocities(arrs, integrator)
     with _h5_file(path) as f:
         hdr = _write_header(f, arrs["x"].shape[0], box, dim, time)
-        _write_snapshot_header(hdr, code, arrs["dt"], arrs["error"])
+        _write_snapshot_header(hdr, code, arrs, integrator)
         _write_units(f, units)
         f.create_group("Cosmology").attrs["Cosmological run"] = _arr1(0, np.int32)
         _write_hydro_scheme(f.create_group("HydroScheme"), params)
         _write_parameters(f.create_group("Parameters"), params, parameters)
         _write_gas(f, arrs, units, gamma, snapshot=True)
+
+
+def snapshot_velocities(arrs: dict, integrator: str) -> np.ndarray:
+    """Return what ``Velocities`` holds (``formats.md`` §2 "Velocities").
+
+    With one global step (``integrator = "global"``) the state is synchronised and
+    this is ``v``. With time bins it is SWIFT's output velocity of
+    ``docs/timebins.md`` §7 at the state's tick n_o,
+    ``v_full + a (n_o - c) tau`` with c the middle tick of each particle's step
+    (`jaxsph.oracle.timeline.output_velocity`; the C engine's ``main.c``
+    ``output_velocities`` computes the same in the same order); a particle
+    without a step yet (bin 0, or no time line) keeps ``v``.
+
+    Parameters
+    ----------
+    arrs : dict
+        The state's arrays (`_state_arrays`): ``v``, ``v_full``, ``a_hydro``,
+        ``time_bin``, ``tick``, ``time_begin``, ``time_end``.
+    integrator : str
+        ``"bins"`` or ``"global"``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 3)
+    """
+    v = np.asarray(arrs["v"], dtype=np.float64)
+    begin, end = float(arrs["time_begin"]), float(arrs["time_end"])
+    if integrator != "bins" or not (np.isfinite(begin) and np.isfinite(end)):
+        return v
+    bins = np.asarray(arrs["time_bin"])
+    tau = float(timeline.time_base(begin, end))
+    out = np.asarray(timeline.output_velocity(arrs["v_full"], arrs["a_hydro"],
+                                              np.maximum(bins, 1), arrs["tick"], tau))
+    return np.where((bins > 0)[:, None], out, v)
 
 
 def _entropies(rho: np.ndarray, u: np.ndarray, gamma: float) -> np.ndarray:
@@ -208,7 +253,7 @@ def _entropies(rho: np.ndarray, u: np.ndarray, gamma: float) -> np.ndarray:
                                                               1.0 - gamma), 0.0)
 
 
-def _write_snapshot_header(hdr, code: str, dt, error) -> None:
+def _write_snapshot_header(hdr, code: str, arrs: dict, integrator: str) -> None:
     """Add the ``/Header`` attributes a snapshot has beyond those of initial conditions."""
     hdr.attrs["Redshift"] = _arr1(0.0)
     hdr.attrs["Scale-factor"] = _arr1(1.0)
@@ -220,8 +265,13 @@ def _write_snapshot_header(hdr, code: str, dt, error) -> None:
     hdr.attrs["Virtual"] = _arr1(0, np.int32)
     hdr.attrs["CanHaveTypes"] = (np.arange(N_PART_TYPES) == 0).astype(np.int32)
     hdr.attrs["OutputType"] = _text("FullVolume")
-    hdr.attrs["TimeStep"] = _arr1(dt)
-    hdr.attrs["ErrorCode"] = _arr1(error, np.int32)
+    hdr.attrs["TimeStep"] = _arr1(arrs["dt"])
+    hdr.attrs["ErrorCode"] = _arr1(arrs["error"], np.int32)
+    # The restart attributes (formats.md §2 "Restart files").
+    hdr.attrs["Integrator"] = _text(integrator)
+    hdr.attrs["IntegerTime"] = _arr1(arrs["tick"], np.int64)
+    hdr.attrs["TimeLineBegin"] = _arr1(arrs["time_begin"])
+    hdr.attrs["TimeLineEnd"] = _arr1(arrs["time_end"])
 
 
 def _write_gas(f, arrs: dict, units: UnitSystem, gamma: float, snapshot: bool) -> None:
@@ -233,7 +283,7 @@ def _write_gas(f, arrs: dict, units: UnitSystem, gamma: float, snapshot: bool) -
 
     gas = f.create_group(GAS_GROUP)
     for row in HDF5_FIELDS if snapshot else IC_ROWS:
-        data = arrs[row.field].astype(np.uint64 if row.field == "id" else np.float64)
+        data = arrs[row.field].astype(np.dtype(row.dtype))
         write_dataset(gas, row, row.dataset if snapshot else row.ic_dataset, data, units, gamma)
     if snapshot:
         f["GasParticles"] = h5py.SoftLink(f"/{GAS_GROUP}")

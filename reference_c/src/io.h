@@ -39,23 +39,6 @@ struct io_units {
   double temperature; /*!< `Unit temperature in cgs (U_T)`, K */
 };
 
-/** Initial conditions read from a file; arrays are owned (free with io_ics_clean). */
-struct io_ics {
-  size_t n;             /*!< number of gas particles, >= 1 */
-  int dim;              /*!< `Dimension` (1, 2, 3; 3 if the attribute is missing) */
-  double box[3];        /*!< `BoxSize` (a scalar gives a cube) */
-  int has_time;         /*!< nonzero if `/Header` had a `Time` attribute */
-  double time;          /*!< `Time` (0 if missing), so that a snapshot restarts a run */
-  int has_units;        /*!< nonzero if the file had a `/Units` group */
-  struct io_units units; /*!< the file's units (all 1 if missing) */
-  int64_t *id;          /*!< `ParticleIDs` (n), unique */
-  double *x;            /*!< `Coordinates` (n*3, row-major) */
-  double *v;            /*!< `Velocities` (n*3, row-major) */
-  double *m;            /*!< `Masses` (n) */
-  double *h;            /*!< `SmoothingLength` or `SmoothingLengths` (n) */
-  double *u;            /*!< `InternalEnergy` or `InternalEnergies` (n) */
-};
-
 /** Indices of the HDF5 names table (io_field_table()), in the order of jaxsph/io.py. */
 enum io_field_index {
   IO_FIELD_X = 0,
@@ -64,6 +47,7 @@ enum io_field_index {
   IO_FIELD_H,
   IO_FIELD_U,
   IO_FIELD_ID,
+  IO_FIELD_V_SNAPSHOT,
   IO_FIELD_RHO,
   IO_FIELD_PRESSURE,
   IO_FIELD_ENTROPY,
@@ -79,8 +63,49 @@ enum io_field_index {
   IO_FIELD_ROT_V,
   IO_FIELD_F_GRADH,
   IO_FIELD_BALSARA,
+  IO_FIELD_V_FULL,
+  IO_FIELD_U_FULL,
+  IO_FIELD_TIME_BIN,
   IO_FIELD_COUNT
 };
+
+/** Storage types of `/PartType0` datasets. */
+enum io_field_type {
+  IO_TYPE_DOUBLE = 0, /*!< 64-bit IEEE float */
+  IO_TYPE_ID,         /*!< ParticleIDs: unsigned 64-bit (signed if an id is negative) */
+  IO_TYPE_INT8,       /*!< TimeBins: signed 8-bit, passed as doubles holding integers */
+};
+
+/** Initial conditions read from a file; arrays are owned (free with io_ics_clean). */
+struct io_ics {
+  size_t n;             /*!< number of gas particles, >= 1 */
+  int dim;              /*!< `Dimension` (1, 2, 3; 3 if the attribute is missing) */
+  double box[3];        /*!< `BoxSize` (a scalar gives a cube) */
+  int has_time;         /*!< nonzero if `/Header` had a `Time` attribute */
+  double time;          /*!< `Time` (0 if missing), so that a snapshot restarts a run */
+  int has_units;        /*!< nonzero if the file had a `/Units` group */
+  struct io_units units; /*!< the file's units (all 1 if missing) */
+  int64_t *id;          /*!< `ParticleIDs` (n), unique */
+  double *x;            /*!< `Coordinates` (n*3, row-major) */
+  double *v;            /*!< `Velocities` (n*3, row-major) */
+  double *m;            /*!< `Masses` (n) */
+  double *h;            /*!< `SmoothingLength` or `SmoothingLengths` (n) */
+  double *u;            /*!< `InternalEnergy` or `InternalEnergies` (n) */
+  /* A restart file (io_is_restart) also fills what follows; zero/NULL otherwise. */
+  int restart;          /*!< nonzero: the file holds the whole state (formats.md §2) */
+  int integrator;       /*!< enum refsph_integrator of `/Header Integrator` */
+  int64_t tick;         /*!< `IntegerTime` */
+  double time_begin;    /*!< `TimeLineBegin` (NaN: the run had no time line) */
+  double time_end;      /*!< `TimeLineEnd` (NaN: the run had no time line) */
+  double dt;            /*!< `TimeStep` */
+  double *field[IO_FIELD_COUNT]; /*!< every state row of the table by enum io_field_index
+                                    (n or n*3 doubles; IO_FIELD_V from PredictedVelocities,
+                                    TimeBins as doubles); NULL for IO_FIELD_ID, IO_FIELD_ENTROPY,
+                                    IO_FIELD_V_SNAPSHOT and the IC rows x, m, h, u (in the
+                                    arrays above) */
+};
+
+
 
 /** One row of the HDF5 names table: engine field <-> `/PartType0` dataset. */
 struct io_field {
@@ -91,6 +116,7 @@ struct io_field {
   double exponent[5];         /*!< unit exponents U_M, U_L, U_t, U_I, U_T ... */
   double gamma_exponent[5];   /*!< ... plus gamma times these (only entropy has any) */
   const char *description;    /*!< `Description` attribute */
+  int type;                   /*!< enum io_field_type (set for ids and bins only) */
 };
 
 /** Kinds of `/Parameters` values. */
@@ -116,13 +142,20 @@ struct io_snapshot {
   double time;                 /*!< `Time` */
   double dt;                   /*!< `TimeStep`: the step the state asks for next */
   int error_code;              /*!< `ErrorCode` (0; jaxsph's ErrorCode bits) */
+  const char *integrator;      /*!< `Integrator`: "bins" or "global" (NULL: "global") */
+  int64_t tick;                /*!< `IntegerTime`: the engine's current tick */
+  double time_begin;           /*!< `TimeLineBegin` (NaN: no time line) */
+  double time_end;             /*!< `TimeLineEnd` (NaN: no time line) */
   struct refsph_params params; /*!< dim, box and the `/HydroScheme` entries */
   struct io_units units;       /*!< written to `/Units` and `/InternalCodeUnits` */
   const int64_t *id;           /*!< ParticleIDs (n) */
   const double *field[IO_FIELD_COUNT]; /*!< by enum io_field_index: n or n*3 doubles; the
                                           IO_FIELD_ID slot is unused, IO_FIELD_ENTROPY may
                                           be NULL (then (gamma-1) u rho^(1-gamma) is
-                                          written, 0 where rho <= 0) */
+                                          written, 0 where rho <= 0), IO_FIELD_V_SNAPSHOT
+                                          may be NULL (then `Velocities` = v, the global
+                                          step's convention); IO_FIELD_TIME_BIN holds
+                                          integers 0..127 (written as int8) */
   const struct io_param *parameters; /*!< `/Parameters` entries (may be NULL) */
   size_t nparameters;                /*!< number of entries in @c parameters */
 };
@@ -157,6 +190,22 @@ void io_field_exponents(const struct io_field *f, double gamma, double out[5]);
  *         Dimension the data contradicts, duplicate ids) or REFSPH_ENOMEM
  */
 int io_read_ics(const char *path, struct io_ics *ics, char *errbuf, size_t errlen);
+
+/**
+ * @brief Whether @p path is a restart file: a snapshot holding every dataset of the
+ * table (the whole state, formats.md §2 "Restart files") and the `/Header` attributes
+ * `Integrator`, `IntegerTime`, `TimeLineBegin`, `TimeLineEnd` and `TimeStep`.
+ * io_read_ics reads such a file's state into io_ics.restart and io_ics.field.
+ * @return 1 yes, 0 no (including a file that cannot be opened)
+ */
+int io_is_restart(const char *path);
+
+/**
+ * @brief Whether row @p k of the table is read into io_ics.field of a restart: every
+ * particle field of the state except the IC arrays x, m, h, u and id (v is, from
+ * `PredictedVelocities`), i.e. not the written-only rows (Entropies, Velocities).
+ */
+int io_is_restart_row(int k);
 
 /** @brief Free the arrays of @p ics and zero it; accepts NULL and a zeroed struct. */
 void io_ics_clean(struct io_ics *ics);

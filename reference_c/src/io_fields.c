@@ -24,58 +24,81 @@
 
 /**
  * The HDF5 names table: field <-> dataset (snapshot and IC names) <-> unit exponents
- * <-> description. Rows, order, exponents and descriptions equal jaxsph/io.py's
+ * <-> description (<-> storage type). Rows, order, exponents and descriptions equal
+ * jaxsph/hdf5/layout.py's
  * `HDF5_FIELDS` (tests/test_refsph.py compares `refsph --list-fields` with it).
  * Exponents are SWIFT's, the same in every dimension (a 1D density is still M L^-3).
  */
 static const struct io_field io_fields[IO_FIELD_COUNT] = {
     [IO_FIELD_X] = {"x", "Coordinates", "Coordinates", 3, EXP_LENGTH, EXP_NONE,
-                    "Co-moving positions of the particles"},
-    [IO_FIELD_V] = {"v", "Velocities", "Velocities", 3, EXP_VELOCITY, EXP_NONE,
-                    "Peculiar velocities of the particles at the snapshot time"},
-    [IO_FIELD_M] = {"m", "Masses", "Masses", 1, EXP_MASS, EXP_NONE, "Masses of the particles"},
+                    "Co-moving positions of the particles", IO_TYPE_DOUBLE},
+    [IO_FIELD_V] = {"v", "PredictedVelocities", "Velocities", 3, EXP_VELOCITY, EXP_NONE,
+                    "Predicted velocities of the particles (what the density and force loops "
+                    "read)", IO_TYPE_DOUBLE},
+    [IO_FIELD_M] = {"m", "Masses", "Masses", 1, EXP_MASS, EXP_NONE, "Masses of the particles",
+                    IO_TYPE_DOUBLE},
     [IO_FIELD_H] = {"h", "SmoothingLengths", "SmoothingLength", 1, EXP_LENGTH, EXP_NONE,
                     "Smoothing lengths h = 2 sigma of the kernel (Dehnen & Aly 2012); "
-                    "support radius gamma_K h"},
+                    "support radius gamma_K h", IO_TYPE_DOUBLE},
     [IO_FIELD_U] = {"u", "InternalEnergies", "InternalEnergy", 1, EXP_ENERGY_PER_MASS, EXP_NONE,
-                    "Specific internal energies of the particles"},
+                    "Specific internal energies of the particles", IO_TYPE_DOUBLE},
     [IO_FIELD_ID] = {"id", "ParticleIDs", "ParticleIDs", 1, EXP_NONE, EXP_NONE,
-                     "Unique IDs of the particles"},
+                     "Unique IDs of the particles", IO_TYPE_ID},
+    /* Written only: the velocity at the snapshot time (formats.md §2): v in global mode,
+     * the time-bin output velocity (timebins.md §7) with bins. */
+    [IO_FIELD_V_SNAPSHOT] = {"v_snapshot", "Velocities", NULL, 3, EXP_VELOCITY, EXP_NONE,
+                             "Peculiar velocities of the particles at the snapshot time",
+                             IO_TYPE_DOUBLE},
     [IO_FIELD_RHO] = {"rho", "Densities", NULL, 1, EXP_DENSITY, EXP_NONE,
-                      "Densities of the particles"},
+                      "Densities of the particles", IO_TYPE_DOUBLE},
     [IO_FIELD_PRESSURE] = {"pressure", "Pressures", NULL, 1, EXP_PRESSURE, EXP_NONE,
-                           "Pressures P = (gamma - 1) rho u of the particles"},
+                           "Pressures P = (gamma - 1) rho u of the particles", IO_TYPE_DOUBLE},
     /* A = P / rho^gamma: M^(1 - gamma) L^(3 gamma - 1) t^-2. */
     [IO_FIELD_ENTROPY] = {"entropy", "Entropies", NULL, 1, EXP_PRESSURE, {-1, 3, 0, 0, 0},
                           "Entropic functions A = P / rho^gamma = (gamma - 1) u "
-                          "rho^(1 - gamma) of the particles"},
+                          "rho^(1 - gamma) of the particles", IO_TYPE_DOUBLE},
     [IO_FIELD_A_HYDRO] = {"a_hydro", "Accelerations", NULL, 3, EXP_ACCELERATION, EXP_NONE,
-                          "Hydrodynamic accelerations of the particles"},
+                          "Hydrodynamic accelerations of the particles", IO_TYPE_DOUBLE},
     [IO_FIELD_U_DT] = {"u_dt", "InternalEnergyRates", NULL, 1, EXP_POWER_PER_MASS, EXP_NONE,
-                       "Time derivatives du/dt of the specific internal energies"},
+                       "Time derivatives du/dt of the specific internal energies",
+                       IO_TYPE_DOUBLE},
     [IO_FIELD_H_DT] = {"h_dt", "SmoothingLengthRates", NULL, 1, EXP_VELOCITY, EXP_NONE,
-                       "Time derivatives dh/dt of the smoothing lengths"},
+                       "Time derivatives dh/dt of the smoothing lengths", IO_TYPE_DOUBLE},
     [IO_FIELD_V_SIG] = {"v_sig", "SignalVelocities", NULL, 1, EXP_VELOCITY, EXP_NONE,
-                        "Maximal signal velocities of the particles"},
+                        "Maximal signal velocities of the particles", IO_TYPE_DOUBLE},
     [IO_FIELD_SOUNDSPEED] = {"soundspeed", "SoundSpeeds", NULL, 1, EXP_VELOCITY, EXP_NONE,
-                             "Sound speeds c = sqrt(gamma P / rho) of the particles"},
+                             "Sound speeds c = sqrt(gamma P / rho) of the particles",
+                             IO_TYPE_DOUBLE},
     [IO_FIELD_RHO_DH] = {"rho_dh", "DensitySmoothingLengthDerivatives", NULL, 1,
                          {1, -4, 0, 0, 0}, EXP_NONE,
-                         "Derivatives d rho / d h of the densities with respect to h"},
+                         "Derivatives d rho / d h of the densities with respect to h",
+                         IO_TYPE_DOUBLE},
     [IO_FIELD_WCOUNT] = {"wcount", "WeightedNeighbourNumbers", NULL, 1, {0, -3, 0, 0, 0},
-                         EXP_NONE, "Kernel number densities n = sum_j W(r_ij, h_i)"},
+                         EXP_NONE, "Kernel number densities n = sum_j W(r_ij, h_i)",
+                         IO_TYPE_DOUBLE},
     [IO_FIELD_WCOUNT_DH] = {"wcount_dh", "WeightedNeighbourNumberDerivatives", NULL, 1,
                             {0, -4, 0, 0, 0}, EXP_NONE,
-                            "Derivatives d n / d h of the kernel number densities"},
+                            "Derivatives d n / d h of the kernel number densities",
+                            IO_TYPE_DOUBLE},
     [IO_FIELD_DIV_V] = {"div_v", "VelocityDivergences", NULL, 1, EXP_FREQUENCY, EXP_NONE,
-                        "SPH velocity divergences of the particles"},
+                        "SPH velocity divergences of the particles", IO_TYPE_DOUBLE},
     [IO_FIELD_ROT_V] = {"rot_v", "VelocityCurls", NULL, 3, EXP_FREQUENCY, EXP_NONE,
-                        "SPH velocity curls of the particles"},
+                        "SPH velocity curls of the particles", IO_TYPE_DOUBLE},
     [IO_FIELD_F_GRADH] = {"f_gradh", "GradhTerms", NULL, 1, EXP_MASS, EXP_NONE,
                           "Grad-h terms f_i = phi_i (d rho_i / d h) / (1 + G_i), equations.md "
-                          "section 3"},
+                          "section 3", IO_TYPE_DOUBLE},
     [IO_FIELD_BALSARA] = {"balsara", "BalsaraViscosities", NULL, 1, EXP_NONE, EXP_NONE,
-                          "Balsara-weighted viscosity parameters alpha B_i"},
+                          "Balsara-weighted viscosity parameters alpha B_i", IO_TYPE_DOUBLE},
+    [IO_FIELD_V_FULL] = {"v_full", "FullVelocities", NULL, 3, EXP_VELOCITY, EXP_NONE,
+                         "Full-step velocities the kicks advance (timebins.md v-hat; equal to "
+                         "the predicted ones between global steps)", IO_TYPE_DOUBLE},
+    [IO_FIELD_U_FULL] = {"u_full", "FullInternalEnergies", NULL, 1, EXP_ENERGY_PER_MASS,
+                         EXP_NONE,
+                         "Full-step specific internal energies the kicks advance (timebins.md "
+                         "u-hat)", IO_TYPE_DOUBLE},
+    [IO_FIELD_TIME_BIN] = {"time_bin", "TimeBins", NULL, 1, EXP_NONE, EXP_NONE,
+                           "Time bins of the particles: steps of 2^(bin+1) ticks (0: none yet)",
+                           IO_TYPE_INT8},
 };
 
 /** Names of the five `/Units` attributes and the cgs unit each stands for. */
@@ -90,6 +113,11 @@ const char *const io_unit_cgs_names[5] = {"g", "cm", "s", "A", "K"};
 
 void io_units_default(struct io_units *u) {
   u->mass = u->length = u->time = u->current = u->temperature = 1.0;
+}
+
+int io_is_restart_row(int k) {
+  return k == IO_FIELD_V || (k > IO_FIELD_ID && k < IO_FIELD_COUNT && k != IO_FIELD_ENTROPY &&
+                             k != IO_FIELD_V_SNAPSHOT);
 }
 
 const struct io_field *io_field_table(size_t *count) {

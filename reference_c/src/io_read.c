@@ -395,6 +395,7 @@ static int read_units(const struct io_ctx *c, hid_t file, struct io_ics *ics) {
 
 void io_ics_clean(struct io_ics *ics) {
   if (ics == NULL) return;
+  for (int k = 0; k < IO_FIELD_COUNT; k++) free(ics->field[k]);
   free(ics->id);
   free(ics->x);
   free(ics->v);
@@ -462,6 +463,24 @@ static double available_memory(void) {
   return pages > 0 && page > 0 ? (double)pages * (double)page : HUGE_VAL;
 }
 
+/** @brief Refuse a dataset whose claimed rows the file does not store (check_claimed_size). */
+static int check_stored(const struct io_ctx *c, const struct ic_dataset *d, size_t n) {
+  hid_t ty = H5Dget_type(d->dset), pl = H5Dget_create_plist(d->dset);
+  const size_t item = ty >= 0 ? H5Tget_size(ty) : 0;
+  const int nfilters = pl >= 0 ? H5Pget_nfilters(pl) : -1;
+  h5_close(&ty);
+  h5_close(&pl);
+  if (item == 0 || nfilters < 0)
+    return io_fail(c, REFSPH_EIO, 1, "cannot read the storage of /PartType0/%s", d->name);
+  const double want = (double)n * (double)d->components * (double)item;
+  const double stored = (double)H5Dget_storage_size(d->dset);
+  if (nfilters == 0 && stored < want)
+    return io_fail(c, REFSPH_EINVAL, 0,
+                   "/PartType0/%s claims %zu particles (%.0f bytes) but the file stores only "
+                   "%.0f bytes of it (never written or truncated)", d->name, n, want, stored);
+  return REFSPH_OK;
+}
+
 /**
  * @brief Refuse a claimed N the file does not store or memory cannot hold, before
  * anything is allocated (jaxsph.hdf5.readers `_check_claimed_n`, `_check_storage`):
@@ -477,24 +496,11 @@ static int check_claimed_size(const struct io_ctx *c, const struct ic_dataset ds
                    "NumPart_Total[0] of /Header claims N = %zu particles, which need %.3g GiB "
                    "to read; only %.3g GiB of memory is available", n, need / 1073741824.0,
                    have / 1073741824.0);
-  for (int k = 0; k < DS_COUNT; k++) {
-    hid_t ty = H5Dget_type(ds[k].dset), pl = H5Dget_create_plist(ds[k].dset);
-    const size_t item = ty >= 0 ? H5Tget_size(ty) : 0;
-    const int nfilters = pl >= 0 ? H5Pget_nfilters(pl) : -1;
-    h5_close(&ty);
-    h5_close(&pl);
-    if (item == 0 || nfilters < 0)
-      return io_fail(c, REFSPH_EIO, 1, "cannot read the storage of /PartType0/%s", ds[k].name);
-    const double want = (double)n * (double)ds[k].components * (double)item;
-    const double stored = (double)H5Dget_storage_size(ds[k].dset);
-    if (nfilters == 0 && stored < want)
-      return io_fail(c, REFSPH_EINVAL, 0,
-                     "/PartType0/%s claims %zu particles (%.0f bytes) but the file stores only "
-                     "%.0f bytes of it (never written or truncated)", ds[k].name, n, want,
-                     stored);
-  }
-  return REFSPH_OK;
+  int rc = REFSPH_OK;
+  for (int k = 0; k < DS_COUNT && rc == REFSPH_OK; k++) rc = check_stored(c, &ds[k], n);
+  return rc;
 }
+
 
 /**
  * @brief Open, size-check, read and check the six datasets @p ds of `/PartType0`
@@ -531,6 +537,198 @@ static int read_particles(const struct io_ctx *c, hid_t grp, struct ic_dataset d
   return REFSPH_OK;
 }
 
+/** The `/Header` attributes a restart file has beyond those of a snapshot. */
+static const char *const restart_attrs[] = {"Integrator", "IntegerTime", "TimeLineBegin",
+                                            "TimeLineEnd", "TimeStep"};
+#define N_RESTART_ATTRS (sizeof restart_attrs / sizeof restart_attrs[0])
+
+/**
+ * @brief Whether the open file has the restart layout: the restart attributes in
+ * `/Header` and every state dataset of the table in `/PartType0` (io_is_restart).
+ * @return 1, 0, or -1 if HDF5 failed looking
+ */
+static int has_restart_layout(hid_t file) {
+  if (H5Lexists(file, "Header", H5P_DEFAULT) <= 0 ||
+      H5Lexists(file, "PartType0", H5P_DEFAULT) <= 0)
+    return 0;
+  hid_t hdr = H5Gopen2(file, "Header", H5P_DEFAULT);
+  hid_t gas = H5Gopen2(file, "PartType0", H5P_DEFAULT);
+  int yes = hdr >= 0 && gas >= 0 ? 1 : -1;
+  for (size_t k = 0; yes == 1 && k < N_RESTART_ATTRS; k++) {
+    const htri_t ex = H5Aexists(hdr, restart_attrs[k]);
+    yes = ex < 0 ? -1 : ex > 0;
+  }
+  const struct io_field *t = io_field_table(NULL);
+  for (int k = 0; yes == 1 && k < IO_FIELD_COUNT; k++) {
+    if (t[k].ic_dataset == NULL && !io_is_restart_row(k)) continue;
+    const htri_t ex = H5Lexists(gas, t[k].dataset, H5P_DEFAULT);
+    yes = ex < 0 ? -1 : ex > 0;
+  }
+  h5_close(&gas);
+  h5_close(&hdr);
+  return yes;
+}
+
+int io_is_restart(const char *path) {
+  if (path == NULL) return 0;
+  H5Eset_auto2(H5E_DEFAULT, NULL, NULL);
+  struct stat st;
+  if (stat(path, &st) != 0 || S_ISDIR(st.st_mode)) return 0;
+#if H5_VERSION_GE(1, 12, 0)
+  if (H5Fis_accessible(path, H5P_DEFAULT) <= 0) return 0;
+#else
+  if (H5Fis_hdf5(path) <= 0) return 0;
+#endif
+  hid_t file = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (file < 0) {
+    H5Eclear2(H5E_DEFAULT);
+    return 0;
+  }
+  const int yes = has_restart_layout(file) == 1;
+  H5Fclose(file);
+  H5Eclear2(H5E_DEFAULT);
+  return yes;
+}
+
+/** @brief Read the fixed- or variable-length string attribute @p name of `/Header`. */
+static int read_attr_string(const struct io_ctx *c, hid_t hdr, const char *name, char *out,
+                            size_t len) {
+  hid_t a = H5Aopen(hdr, name, H5P_DEFAULT), ty = a < 0 ? H5I_INVALID_HID : H5Aget_type(a);
+  hid_t sp = a < 0 ? H5I_INVALID_HID : H5Aget_space(a), mem = H5I_INVALID_HID;
+  int rc = REFSPH_OK;
+  out[0] = '\0';
+  if (a < 0 || ty < 0 || sp < 0) {
+    rc = io_fail(c, REFSPH_EIO, 1, "cannot open attribute %s of /Header", name);
+    goto done;
+  }
+  if (H5Tget_class(ty) != H5T_STRING || H5Sget_simple_extent_npoints(sp) != 1) {
+    rc = io_fail(c, REFSPH_EINVAL, 0, "attribute %s of /Header must be one string", name);
+    goto done;
+  }
+  if (H5Tis_variable_str(ty) > 0) {
+    char *v = NULL;
+    if ((mem = H5Tcopy(H5T_C_S1)) < 0 || H5Tset_size(mem, H5T_VARIABLE) < 0 ||
+        H5Aread(a, mem, &v) < 0) {
+      rc = io_fail(c, REFSPH_EIO, 1, "cannot read attribute %s of /Header", name);
+      goto done;
+    }
+    snprintf(out, len, "%s", v != NULL ? v : "");
+    H5free_memory(v);
+  } else {
+    const size_t size = H5Tget_size(ty);
+    char *buf = calloc(size + 1, 1);
+    if (buf == NULL || (mem = H5Tcopy(ty)) < 0 || H5Aread(a, mem, buf) < 0) {
+      free(buf);
+      rc = io_fail(c, REFSPH_EIO, 1, "cannot read attribute %s of /Header", name);
+      goto done;
+    }
+    snprintf(out, len, "%s", buf);
+    free(buf);
+  }
+  /* Fixed-length strings may be padded with spaces or NULs. */
+  for (size_t k = strlen(out); k > 0 && out[k - 1] == ' '; k--) out[k - 1] = '\0';
+done:
+  h5_close(&mem);
+  h5_close(&sp);
+  h5_close(&ty);
+  h5_close(&a);
+  return rc;
+}
+
+/** @brief Read and check the restart attributes of `/Header` into @p ics. */
+static int read_restart_header(const struct io_ctx *c, hid_t file, struct io_ics *ics) {
+  hid_t hdr;
+  int rc = open_group(c, file, "Header", 1, &hdr);
+  if (rc) return rc;
+  char integrator[32], vb[32], vb2[32];
+  size_t cnt;
+  double begin = NAN, end = NAN, dt = NAN;
+  int64_t tick = 0;
+  if ((rc = read_attr_string(c, hdr, "Integrator", integrator, sizeof integrator)) ||
+      (rc = read_attr(c, hdr, "/Header", "IntegerTime", H5T_NATIVE_INT64, &tick, 1, 1, &cnt,
+                      1)) ||
+      (rc = read_attr(c, hdr, "/Header", "TimeLineBegin", H5T_NATIVE_DOUBLE, &begin, 1, 1,
+                      &cnt, 1)) ||
+      (rc = read_attr(c, hdr, "/Header", "TimeLineEnd", H5T_NATIVE_DOUBLE, &end, 1, 1, &cnt,
+                      1)) ||
+      (rc = read_attr(c, hdr, "/Header", "TimeStep", H5T_NATIVE_DOUBLE, &dt, 1, 1, &cnt, 1)))
+    goto done;
+  if (strcmp(integrator, "bins") == 0)
+    ics->integrator = REFSPH_INTEGRATOR_BINS;
+  else if (strcmp(integrator, "global") == 0)
+    ics->integrator = REFSPH_INTEGRATOR_GLOBAL;
+  else {
+    rc = io_fail(c, REFSPH_EINVAL, 0, "Integrator of /Header is '%.40s', must be bins or global",
+                 integrator);
+    goto done;
+  }
+  const int has_line = !isnan(begin) || !isnan(end);
+  if (has_line && !(isfinite(begin) && isfinite(end) && end > begin)) {
+    rc = io_fail(c, REFSPH_EINVAL, 0, "TimeLineBegin, TimeLineEnd of /Header are %s, %s: must "
+                 "be finite with TimeLineEnd > TimeLineBegin (or both NaN: no time line)",
+                 io_fmt(vb, begin), io_fmt(vb2, end));
+    goto done;
+  }
+  if (ics->integrator == REFSPH_INTEGRATOR_BINS && !has_line) {
+    rc = io_fail(c, REFSPH_EINVAL, 0, "Integrator of /Header is bins but TimeLineBegin and "
+                 "TimeLineEnd are NaN: a time-bin state needs its time line");
+    goto done;
+  }
+  if (tick < 0 || tick > ((int64_t)1 << 57)) {
+    rc = io_fail(c, REFSPH_EINVAL, 0, "IntegerTime of /Header is %lld, must be from 0 to 2^57",
+                 (long long)tick);
+    goto done;
+  }
+  if (!(dt > 0)) {
+    rc = io_fail(c, REFSPH_EINVAL, 0, "TimeStep of /Header is %s, must be > 0 (inf for none)",
+                 io_fmt(vb, dt));
+    goto done;
+  }
+  ics->tick = tick;
+  ics->time_begin = begin;
+  ics->time_end = end;
+  ics->dt = dt;
+done:
+  h5_close(&hdr);
+  return rc;
+}
+
+/**
+ * @brief Read the state rows of a restart file (io_is_restart_row) into ics->field, each
+ * checked: N rows, finite, components beyond Dimension 0 (not for the curl), bins
+ * integers 0 .. 56.
+ */
+static int read_restart_fields(const struct io_ctx *c, hid_t grp, struct io_ics *ics) {
+  const struct io_field *t = io_field_table(NULL);
+  int rc = REFSPH_OK;
+  for (int k = 0; k < IO_FIELD_COUNT && rc == REFSPH_OK; k++) {
+    if (!io_is_restart_row(k)) continue;
+    const int is_bin = t[k].type == IO_TYPE_INT8;
+    struct ic_dataset d = {{t[k].dataset, NULL}, t[k].field, t[k].components, is_bin,
+                           H5I_INVALID_HID, NULL, 0, 0};
+    if ((rc = open_ic_dataset(c, grp, &d)) == REFSPH_OK) {
+      if (d.n != (hsize_t)ics->n)
+        rc = io_fail(c, REFSPH_EINVAL, 0,
+                     "/PartType0/%s has %llu rows but NumPart_Total[0] of /Header is %zu",
+                     d.name, (unsigned long long)d.n, ics->n);
+      if (rc == REFSPH_OK) rc = check_stored(c, &d, ics->n);
+      if (rc == REFSPH_OK) rc = read_ic_doubles(c, &d, ics->n, &ics->field[k]);
+      if (rc == REFSPH_OK)
+        rc = check_values(c, &d, ics->field[k], ics->id, ics->n,
+                          k == IO_FIELD_ROT_V ? 3 : ics->dim, 0);
+      for (size_t i = 0; rc == REFSPH_OK && is_bin && i < ics->n; i++) {
+        const double b = ics->field[k][i];
+        char vb[32];
+        if (!(b >= 0 && b <= 56))
+          rc = io_fail(c, REFSPH_EINVAL, 0, "time_bin of particle %lld is %s, must be from 0 "
+                       "to 56 (/PartType0/%s)", (long long)ics->id[i], io_fmt(vb, b), d.name);
+      }
+    }
+    h5_close(&d.dset);
+  }
+  return rc;
+}
+
 int io_read_ics(const char *path, struct io_ics *ics, char *errbuf, size_t errlen) {
   const struct io_ctx c = {path != NULL ? path : "(null)", errbuf, errlen};
   hid_t file = H5I_INVALID_HID, grp = H5I_INVALID_HID;
@@ -550,7 +748,16 @@ int io_read_ics(const char *path, struct io_ics *ics, char *errbuf, size_t errle
     goto done;
   }
   if ((rc = open_group(&c, file, "PartType0", 1, &grp))) goto done;
-  rc = read_particles(&c, grp, ds, total, ics);
+  if ((rc = read_particles(&c, grp, ds, total, ics))) goto done;
+  /* A restart file: the whole state (formats.md §2 "Restart files"). */
+  const int restart = has_restart_layout(file);
+  if (restart < 0) {
+    rc = io_fail(&c, REFSPH_EIO, 1, "cannot look up the restart datasets");
+    goto done;
+  }
+  if (restart && (rc = read_restart_header(&c, file, ics)) == REFSPH_OK &&
+      (rc = read_restart_fields(&c, grp, ics)) == REFSPH_OK)
+    ics->restart = 1;
 
 done:
   for (int k = 0; k < DS_COUNT; k++) h5_close(&ds[k].dset);

@@ -127,7 +127,13 @@ static int write_header(const struct io_writer *w, hid_t file, const struct io_s
                        has_type)) ||
       (rc = write_attr_s(w, g, at, "OutputType", "FullVolume")) ||
       (rc = write_attr_1d(w, g, at, "TimeStep", s->dt)) ||
-      (rc = write_attr_1i(w, g, at, "ErrorCode", s->error_code)))
+      (rc = write_attr_1i(w, g, at, "ErrorCode", s->error_code)) ||
+      (rc = write_attr_s(w, g, at, "Integrator",
+                         s->integrator != NULL ? s->integrator : "global")) ||
+      (rc = write_attr(w, g, at, "IntegerTime", H5T_STD_I64LE, H5T_NATIVE_INT64, 1,
+                       &s->tick)) ||
+      (rc = write_attr_1d(w, g, at, "TimeLineBegin", s->time_begin)) ||
+      (rc = write_attr_1d(w, g, at, "TimeLineEnd", s->time_end)))
     goto done;
 done:
   H5Gclose(g);
@@ -255,6 +261,7 @@ static int write_field(const struct io_writer *w, hid_t grp, const struct io_fie
   snprintf(where, sizeof where, "/PartType0/%s", f->dataset);
   hsize_t dims[2] = {s->n, 3};
   hid_t filetype = H5T_IEEE_F64LE, memtype = H5T_NATIVE_DOUBLE;
+  if (f->type == IO_TYPE_INT8) filetype = H5T_STD_I8LE; /* HDF5 converts the doubles */
   if (is_id) {
     int negative = 0;
     for (size_t i = 0; i < s->n; i++) negative |= s->id[i] < 0;
@@ -289,9 +296,13 @@ static int write_particles(const struct io_writer *w, hid_t file, const struct i
   hid_t g;
   int rc = create_group(w, file, "PartType0", &g);
   for (int k = 0; k < IO_FIELD_COUNT && rc == REFSPH_OK; k++) {
-    const void *data = k == IO_FIELD_ID ? (const void *)s->id
-                       : k == IO_FIELD_ENTROPY ? (const void *)a_ent
-                                               : (const void *)s->field[k];
+    const double *v_snapshot = s->field[IO_FIELD_V_SNAPSHOT] != NULL
+                                   ? s->field[IO_FIELD_V_SNAPSHOT]
+                                   : s->field[IO_FIELD_V];
+    const void *data = k == IO_FIELD_ID            ? (const void *)s->id
+                       : k == IO_FIELD_ENTROPY     ? (const void *)a_ent
+                       : k == IO_FIELD_V_SNAPSHOT ? (const void *)v_snapshot
+                                                   : (const void *)s->field[k];
     rc = write_field(w, g, &io_field_table(NULL)[k], s, data, k == IO_FIELD_ID);
   }
   h5_close(&g);
@@ -310,9 +321,20 @@ static int check_snapshot(const struct io_ctx *c, const struct io_snapshot *s) {
     return io_fail(c, REFSPH_EINVAL, 0, "snapshot dim is %d, must be 1, 2 or 3", s->params.dim);
   if (s->id == NULL) return io_fail(c, REFSPH_EINVAL, 0, "snapshot field id is missing");
   for (int k = 0; k < IO_FIELD_COUNT; k++)
-    if (k != IO_FIELD_ID && k != IO_FIELD_ENTROPY && s->field[k] == NULL)
+    if (k != IO_FIELD_ID && k != IO_FIELD_ENTROPY && k != IO_FIELD_V_SNAPSHOT &&
+        s->field[k] == NULL)
       return io_fail(c, REFSPH_EINVAL, 0, "snapshot field %s is missing",
                      io_field_table(NULL)[k].field);
+  for (size_t i = 0; i < s->n; i++) {
+    const double b = s->field[IO_FIELD_TIME_BIN][i];
+    if (!(b >= 0 && b <= 127 && b == floor(b)))
+      return io_fail(c, REFSPH_EINVAL, 0, "time_bin of particle %lld is %g, must be an "
+                     "integer from 0 to 127", (long long)s->id[i], b);
+  }
+  if (s->integrator != NULL && strcmp(s->integrator, "bins") != 0 &&
+      strcmp(s->integrator, "global") != 0)
+    return io_fail(c, REFSPH_EINVAL, 0, "snapshot integrator is '%s', must be bins or global",
+                   s->integrator);
   for (size_t k = 0; k < s->nparameters; k++) {
     const struct io_param *q = &s->parameters[k];
     const int ok = q->name != NULL && q->name[0] != '\0' &&

@@ -4,7 +4,8 @@
  * a final time, write SWIFT-compatible snapshots (conventions.md "Interfaces").
  *
  *     refsph --ics FILE (--t-end T | --steps K) [--threads T] [--mode M] [--out DIR]
- *            [--snapshots K] [--dt DT] [--set NAME=VALUE ...] [--overwrite] [--quiet]
+ *            [--snapshots K] [--dt DT] [--set NAME=VALUE ...] [--log FILE] [--overwrite]
+ *            [--quiet]
  *     refsph --list-fields | --help
  *
  * Exit codes: 0 success; 1 the run failed (a check during the run, e.g. an h solve
@@ -31,6 +32,7 @@
 #include "io.h"
 #include "outdir.h"
 #include "refsph.h"
+#include "timeline.h"
 
 /** Exit codes (conventions.md "Interfaces"). */
 enum { EXIT_OK = 0, EXIT_FAILED = 1, EXIT_USAGE = 2 };
@@ -38,11 +40,14 @@ enum { EXIT_OK = 0, EXIT_FAILED = 1, EXIT_USAGE = 2 };
 /** Length of message buffers. */
 #define MSG_LEN OUTDIR_MSG_LEN
 
+/** First line of a `--log` file: the columns of SWIFT's timesteps.txt we keep. */
+#define LOG_HEADER "# step time dt bin_min bin_max updates wakeups"
+
 /** Most `--set` options on one command line. */
 #define MAX_SETS 64
 
 /** Kinds of run parameters that `--set` can change. */
-enum param_kind { PK_DOUBLE, PK_INT, PK_U64, PK_KERNEL, PK_MODE };
+enum param_kind { PK_DOUBLE, PK_INT, PK_U64, PK_KERNEL, PK_MODE, PK_INTEGRATOR };
 
 /** A run parameter: name (as jaxsph's Params), kind and place in struct refsph_params. */
 struct param_def {
@@ -70,6 +75,9 @@ static const struct param_def param_defs[] = {
     PARAM(max_parts_per_cell, PK_INT),
     PARAM(chaos, PK_INT),
     PARAM(chaos_seed, PK_U64),
+    PARAM(integrator, PK_INTEGRATOR),
+    PARAM(limiter, PK_INT),
+    PARAM(dt_min, PK_DOUBLE),
 };
 #undef PARAM
 #define NPARAM_DEFS (sizeof param_defs / sizeof param_defs[0])
@@ -79,6 +87,9 @@ static const char *const kernel_names[] = {[REFSPH_KERNEL_CUBIC_SPLINE] = "cubic
                                            [REFSPH_KERNEL_WENDLAND_C2] = "wendland_c2"};
 static const char *const mode_names[] = {[REFSPH_MODE_SYMMETRIC] = "symmetric",
                                          [REFSPH_MODE_DETERMINISTIC] = "deterministic"};
+/** Integrator names, indexed by enum refsph_integrator (the `Integrator` attribute too). */
+static const char *const integrator_names[] = {[REFSPH_INTEGRATOR_GLOBAL] = "global",
+                                               [REFSPH_INTEGRATOR_BINS] = "bins"};
 
 /** The command line. */
 struct options {
@@ -93,6 +104,7 @@ struct options {
   int mode;                   /*!< --mode (-1: not given) */
   const char *sets[MAX_SETS]; /*!< --set NAME=VALUE */
   int nsets;                  /*!< number of --set */
+  const char *log;            /*!< --log FILE (NULL: none) */
   int quiet;                  /*!< --quiet */
   int overwrite;              /*!< --overwrite */
   int list_fields;            /*!< --list-fields */
@@ -129,6 +141,8 @@ static void usage(FILE *fp) {
   for (size_t k = 0; k < NPARAM_DEFS; k++)
     fprintf(fp, "%s%s", param_defs[k].name, k + 1 < NPARAM_DEFS ? ", " : "\n");
   fprintf(fp,
+          "  --log FILE           write one line per step to FILE (flushed after each):\n"
+          "                       # step time dt bin_min bin_max updates wakeups\n"
           "  --quiet              no per-step progress lines\n"
           "  --list-fields        print the HDF5 table: field dataset U_M U_L U_t U_I U_T\n"
           "  --help               this text\n"
@@ -197,9 +211,9 @@ static int parse_options(int argc, char **argv, struct options *o, char *msg) {
       else o->list_fields = 1;
       continue;
     }
-    static const char *const with_value[] = {"--ics",   "--t-end", "--steps", "--dt",
-                                             "--threads", "--mode", "--out",  "--snapshots",
-                                             "--set"};
+    static const char *const with_value[] = {"--ics",   "--t-end", "--steps",     "--dt",
+                                             "--threads", "--mode", "--out",     "--snapshots",
+                                             "--set",   "--log"};
     if (lookup(name, with_value, (int)(sizeof with_value / sizeof with_value[0])) < 0)
       return snprintf(msg, MSG_LEN, "unknown option %s (see refsph --help)", arg), -1;
     if (val == NULL) {
@@ -209,6 +223,9 @@ static int parse_options(int argc, char **argv, struct options *o, char *msg) {
     long lv;
     if (!strcmp(name, "--ics")) {
       o->ics = val;
+    } else if (!strcmp(name, "--log")) {
+      if (val[0] == '\0') return snprintf(msg, MSG_LEN, "--log is empty"), -1;
+      o->log = val;
     } else if (!strcmp(name, "--out")) {
       if (val[0] == '\0') return snprintf(msg, MSG_LEN, "--out is empty"), -1;
       o->out = val;
@@ -244,8 +261,6 @@ static int parse_options(int argc, char **argv, struct options *o, char *msg) {
   if (o->help || o->list_fields) return 0;
   if (o->ics == NULL)
     return snprintf(msg, MSG_LEN, "--ics FILE is required (see refsph --help)"), -1;
-  if (!o->has_t_end && o->steps == 0)
-    return snprintf(msg, MSG_LEN, "one of --t-end T or --steps K is required"), -1;
   return 0;
 }
 
@@ -296,6 +311,12 @@ static int apply_set(struct refsph_params *p, const char *set, char *msg) {
                  -1;
         memcpy(field, &idx, sizeof idx);
         return 0;
+      case PK_INTEGRATOR:
+        if ((idx = lookup(val, integrator_names, 2)) < 0)
+          return snprintf(msg, MSG_LEN, "--set integrator: '%s' must be bins or global", val),
+                 -1;
+        memcpy(field, &idx, sizeof idx);
+        return 0;
       default: /* PK_MODE */
         if ((idx = lookup(val, mode_names, 2)) < 0)
           return snprintf(msg, MSG_LEN, "--set mode: '%s' must be symmetric or deterministic",
@@ -336,6 +357,10 @@ struct run {
   struct refsph_params params; /*!< the parameters the engine was created with */
   const struct options *opt;  /*!< the command line */
   double *buf[IO_FIELD_COUNT]; /*!< one array per field, filled from the engine */
+  double series_begin;        /*!< the output series: output j of K >= 2 is due at ... */
+  double series_end;          /*!< ... begin + j (end - begin)/(K - 1) (with --t-end) */
+  long first_index;           /*!< number of the first snapshot (a restart: its place) */
+  FILE *log;                  /*!< --log (NULL: none) */
   struct io_param ps[NPARAM_DEFS + 12]; /*!< `/Parameters` entries */
   size_t nps;                 /*!< their number */
   int written;                /*!< snapshots written so far */
@@ -443,8 +468,9 @@ static void run_parameters(struct run *r) {
       default:
         memcpy(&iv, field, sizeof iv);
         q.type = IO_PARAM_STRING;
-        q.text = d->kind == PK_KERNEL ? (iv == 1 ? kernel_names[1] : kernel_names[0])
-                                      : (iv == 1 ? mode_names[1] : mode_names[0]);
+        q.text = d->kind == PK_KERNEL   ? (iv == 1 ? kernel_names[1] : kernel_names[0])
+                 : d->kind == PK_MODE ? (iv == 1 ? mode_names[1] : mode_names[0])
+                                      : (iv == 1 ? integrator_names[1] : integrator_names[0]);
     }
     r->ps[n++] = q;
   }
@@ -464,7 +490,35 @@ static void run_parameters(struct run *r) {
   r->nps = n;
 }
 
-/** @brief Write the engine's current state as snapshot number r->written. */
+/**
+ * @brief The velocities a time-bin snapshot at tick @p n_o holds (timebins.md §7):
+ * v_full + a (n_o - c) tau with c the middle tick of each particle's step at n_o,
+ * computed as jaxsph.oracle.timeline.output_velocity does ((n_o - c) tau first);
+ * the predicted v for a particle without a step yet (bin 0).
+ */
+static void output_velocities(size_t n, const double *v, const double *v_full,
+                              const double *a, const double *bins, int64_t n_o, double tau,
+                              double *out) {
+  for (size_t i = 0; i < n; i++) {
+    const int b = (int)bins[i];
+    double dt = 0.0;
+    if (b > 0) {
+      const int64_t c = (step_begin(n_o, b) + step_end(n_o, b)) / 2; /* both multiples of 4 */
+      dt = (double)(n_o - c) * tau;
+    }
+    for (int k = 0; k < 3; k++)
+      out[3 * i + k] = b > 0 ? v_full[3 * i + k] + a[3 * i + k] * dt : v[3 * i + k];
+  }
+}
+
+/**
+ * @brief Write the engine's current state as snapshot r->first_index + r->written.
+ *
+ * Afterwards the engine's cells are rebuilt at the next step (refsph_engine_set_field
+ * of the positions it holds), as they are in a run restarted from this file, so that
+ * the restart sums in the same order and ends bit for bit where this run ends
+ * (formats.md §2 "Restart files").
+ */
 static int write_snapshot(struct run *r, char *msg) {
   const double t0 = now();
   size_t nt;
@@ -479,20 +533,34 @@ static int write_snapshot(struct run *r, char *msg) {
   s.id = r->ics->id;
   s.parameters = r->ps;
   s.nparameters = r->nps;
+  const int bins = r->params.integrator == REFSPH_INTEGRATOR_BINS;
+  s.integrator = integrator_names[bins];
+  s.tick = refsph_engine_tick(r->e);
+  refsph_engine_timeline(r->e, &s.time_begin, &s.time_end);
   for (size_t k = 0; k < nt; k++) {
-    if (k == IO_FIELD_ID || k == IO_FIELD_ENTROPY) continue;
+    if (k == IO_FIELD_ID || k == IO_FIELD_ENTROPY || k == IO_FIELD_V_SNAPSHOT) continue;
     if (refsph_engine_get_field(r->e, t[k].field, r->buf[k]) != REFSPH_OK)
       return snprintf(msg, MSG_LEN, "cannot read field %s from the engine: %s", t[k].field,
                       refsph_errmsg(r->e)),
              -1;
     s.field[k] = r->buf[k];
   }
+  if (bins) {
+    const double tau = (s.time_end - s.time_begin) / (double)TIMELINE_MAX_TICKS;
+    output_velocities(s.n, r->buf[IO_FIELD_V], r->buf[IO_FIELD_V_FULL],
+                      r->buf[IO_FIELD_A_HYDRO], r->buf[IO_FIELD_TIME_BIN], s.tick, tau,
+                      r->buf[IO_FIELD_V_SNAPSHOT]);
+    s.field[IO_FIELD_V_SNAPSHOT] = r->buf[IO_FIELD_V_SNAPSHOT];
+  }
   char path[4096], err[MSG_LEN];
-  snprintf(path, sizeof path, "%s/snapshot_%04d.hdf5", r->opt->out, r->written);
+  snprintf(path, sizeof path, "%s/snapshot_%04ld.hdf5", r->opt->out,
+           r->first_index + r->written);
   if (io_write_snapshot(path, &s, err, sizeof err) != REFSPH_OK)
     return snprintf(msg, MSG_LEN, "%s", err), -1;
   if (!r->opt->quiet) printf("snapshot %s at t = %.9g\n", path, s.time);
   r->written++;
+  if (refsph_engine_set_field(r->e, "x", r->buf[IO_FIELD_X]) != REFSPH_OK)
+    return snprintf(msg, MSG_LEN, "after writing %.900s: %s", path, refsph_errmsg(r->e)), -1;
   r->io_time += now() - t0;
   return 0;
 }
@@ -504,33 +572,82 @@ static int exit_code(int status, int before_run) {
   return EXIT_FAILED;
 }
 
-/** @brief Time of intermediate output @p j of a run to --t-end with K >= 2 outputs. */
-static double output_time(const struct options *o, double t_start, long j) {
-  return t_start + (double)j * (o->t_end - t_start) / (double)(o->snapshots - 1);
+/** @brief Time of output @p j of the series of a run to --t-end with K >= 2 outputs. */
+static double output_time(const struct run *r, long j) {
+  return r->series_begin +
+         (double)j * (r->series_end - r->series_begin) / (double)(r->opt->snapshots - 1);
 }
 
 /**
- * @brief Step the engine to the end, writing the snapshots on the way.
+ * @brief Tick of output @p j of a time-bin run: trunc((t_j - begin)/tau) (timebins.md
+ * §7); the last output (and the only one with K = 1) is the end of the time line.
+ */
+static int64_t output_tick(const struct run *r, long j, double begin, double tau) {
+  if (j >= r->opt->snapshots - 1) return TIMELINE_MAX_TICKS;
+  return (int64_t)((output_time(r, j) - begin) / tau);
+}
+
+/** Totals over the steps of a run, for the closing line. */
+struct run_totals {
+  double wall, tasked, untasked; /*!< seconds */
+  long long updates;             /*!< particle updates (active particles summed) */
+};
+
+/**
+ * @brief After step @p step: add its statistics to @p tot, print the progress line and
+ * write the --log line (flushed, so that a killed run keeps what it logged).
+ * @param dt the step's length in time
+ * @param bin_min the smallest active bin (bins: maxbin of the ticks since the last step),
+ *        or -1 for the engine's statistics
+ * @return 0, or -1 with @p msg set (the log cannot be written)
+ */
+static int after_step(struct run *r, long step, double dt, int bin_min, struct run_totals *tot,
+                      char *msg) {
+  struct refsph_step_stats st;
+  if (refsph_engine_stats(r->e, &st) != REFSPH_OK) return 0;
+  if (bin_min >= 0) st.bin_min = bin_min;
+  tot->wall += st.wall;
+  tot->tasked += st.tasked;
+  tot->untasked += st.untasked;
+  tot->updates += st.nactive;
+  if (!r->opt->quiet)
+    printf("step %6ld  t = %.9e  dt = %.3e  active = %lld  bins %d..%d  wall = %.3f ms  "
+           "tasks = %d%s\n",
+           step, refsph_engine_time(r->e), dt, (long long)st.nactive, st.bin_min, st.bin_max,
+           1e3 * st.wall, st.ntasks, st.rebuilt ? "  (rebuilt)" : "");
+  if (r->log != NULL &&
+      (fprintf(r->log, "%ld %.17g %.17g %d %d %lld %lld\n", step, refsph_engine_time(r->e), dt,
+               st.bin_min, st.bin_max, (long long)st.nactive, (long long)st.nwoken) < 0 ||
+       fflush(r->log) != 0))
+    return snprintf(msg, MSG_LEN, "cannot write the log %.900s: %s", r->opt->log,
+                    strerror(errno)),
+           -1;
+  return 0;
+}
+
+/**
+ * @brief Global steps to the end, writing the snapshots on the way.
  *
  * With K = --snapshots >= 2, outputs 0 .. K-2 are intermediate: output j is due at
- * t_start + j (t_end - t_start)/(K-1) (the step is clamped to land on it), or
- * without --t-end after step round(j steps/(K-1)); output K-1 is the final state,
- * also when --steps ends a run to --t-end early. K = 1 writes the final state only.
+ * output_time(j) (the step is clamped to land on it), or without --t-end after step
+ * round(j steps/(K-1)); output K-1 is the final state, also when --steps ends a run to
+ * --t-end early. K = 1 writes the final state only. A restart skips the outputs of its
+ * series before its start (the first run wrote them).
  *
  * @return an exit code, with @p msg set on failure
  */
-static int run_steps(struct run *r, char *msg) {
+static int run_global(struct run *r, struct run_totals *tot, long *nsteps, char *msg) {
   const struct options *o = r->opt;
   const double t_start = refsph_engine_time(r->e);
-  const long k_out = o->snapshots, n_mid = k_out >= 2 ? k_out - 1 : 0;
+  const long n_mid = o->snapshots >= 2 ? o->snapshots - 1 : 0;
   long next = 0; /* next intermediate output */
-  double wall = 0, tasked = 0, untasked = 0;
+  while (o->has_t_end && next < n_mid && output_time(r, next) < t_start) next++;
+  r->first_index = next;
   long step = 0;
   for (;;) {
     const double t = refsph_engine_time(r->e);
-    while (next < n_mid &&
-           (o->has_t_end ? t >= output_time(o, t_start, next)
-                         : 2 * step * n_mid >= 2 * next * o->steps - n_mid)) {
+    while (next < n_mid && (o->has_t_end ? t >= output_time(r, next)
+                                         : 2 * step * n_mid >= 2 * next * o->steps - n_mid)) {
       if (write_snapshot(r, msg)) return EXIT_FAILED;
       next++;
     }
@@ -539,7 +656,7 @@ static int run_steps(struct run *r, char *msg) {
     /* The step: CFL (or fixed), clamped to the next output time and to t_end. */
     double dt = o->dt > 0 ? o->dt : refsph_engine_dt(r->e);
     double target = INFINITY;
-    if (o->has_t_end) target = next < n_mid ? output_time(o, t_start, next) : o->t_end;
+    if (o->has_t_end) target = next < n_mid ? output_time(r, next) : o->t_end;
     const int clamped = t + dt >= target;
     if (clamped) dt = target - t;
     if (!(dt > 0) || !isfinite(dt))
@@ -554,25 +671,105 @@ static int run_steps(struct run *r, char *msg) {
     /* Land exactly on the target, not one rounding short of it. */
     if (clamped) refsph_engine_set_time(r->e, target);
     step++;
-    struct refsph_step_stats st;
-    if (refsph_engine_stats(r->e, &st) == REFSPH_OK) {
-      wall += st.wall;
-      tasked += st.tasked;
-      untasked += st.untasked;
-      if (!o->quiet)
-        printf("step %6ld  t = %.9e  dt = %.3e  wall = %.3f ms  tasks = %d%s\n", step,
-               refsph_engine_time(r->e), dt, 1e3 * st.wall, st.ntasks,
-               st.rebuilt ? "  (rebuilt)" : "");
-    }
+    if (after_step(r, step, dt, -1, tot, msg)) return EXIT_FAILED;
   }
-  if (k_out > 0 && write_snapshot(r, msg)) return EXIT_FAILED;
+  *nsteps = step;
+  return EXIT_OK;
+}
+
+/**
+ * @brief The tick of the last step of a time-bin state: the current tick, or for a
+ * restart (whose tick may be an output's, between steps) the last tick at which a
+ * particle began its current step, max_i D_i floor(n / D_i), D_i = bin_step(b_i): the
+ * step log's dt and bin_min then continue as in the first run (timebins.md §7).
+ */
+static int64_t last_step_tick(const struct run *r) {
+  const int64_t n = refsph_engine_tick(r->e);
+  if (!r->ics->restart) return n;
+  int64_t last = -1;
+  for (size_t i = 0; i < r->ics->n; i++) {
+    const int b = (int)r->ics->field[IO_FIELD_TIME_BIN][i];
+    if (b > 0 && bin_step(b) * (n / bin_step(b)) > last) last = bin_step(b) * (n / bin_step(b));
+  }
+  return last >= 0 ? last : n;
+}
+
+/**
+ * @brief Time-bin steps to the end of the time line (or --steps), writing the snapshots
+ * of timebins.md §7: output j at tick n_o = trunc((t_j - begin)/tau) is written after
+ * the step at tick n whose next tick n' > n_o, by drifting every particle to n_o (a
+ * real drift: the next step drifts on from n_o). A restart at tick n skips the outputs
+ * before n (the first run wrote them).
+ *
+ * @return an exit code, with @p msg set on failure
+ */
+static int run_bins(struct run *r, struct run_totals *tot, long *nsteps, char *msg) {
+  const struct options *o = r->opt;
+  double begin, end;
+  refsph_engine_timeline(r->e, &begin, &end);
+  const double tau = (end - begin) / (double)TIMELINE_MAX_TICKS;
+  const long k_out = o->snapshots;
+  long next = 0;
+  while (next < k_out && output_tick(r, next, begin, tau) < refsph_engine_tick(r->e)) next++;
+  r->first_index = next;
+  int64_t written_at = -1; /* tick of the last snapshot */
+  int64_t n_step = last_step_tick(r); /* the last step's tick (an output drift is none) */
+  long step = 0;
+  for (;;) {
+    const int64_t n_next = refsph_engine_next_tick(r->e);
+    for (int64_t n_o; next < k_out && (n_o = output_tick(r, next, begin, tau)) < n_next; next++) {
+      if (n_o != refsph_engine_tick(r->e) && refsph_engine_drift_to(r->e, n_o) != REFSPH_OK)
+        return snprintf(msg, MSG_LEN, "drift to the output at t = %.17g: %s",
+                        begin + (double)n_o * tau, refsph_errmsg(r->e)),
+               EXIT_FAILED;
+      if (write_snapshot(r, msg)) return EXIT_FAILED;
+      written_at = n_o;
+    }
+    const int64_t n = refsph_engine_tick(r->e);
+    if (n >= TIMELINE_MAX_TICKS) break; /* the end's output was due above */
+    if (o->steps > 0 && step >= o->steps) {
+      if (k_out > 0 && written_at != n && write_snapshot(r, msg)) return EXIT_FAILED;
+      break;
+    }
+    const double t = refsph_engine_time(r->e);
+    int status = refsph_engine_step(r->e, 0.0);
+    if (status != REFSPH_OK)
+      return snprintf(msg, MSG_LEN, "step %ld at t = %.17g: %s", step + 1, t,
+                      refsph_errmsg(r->e)),
+             EXIT_FAILED;
+    step++;
+    const int64_t n_new = refsph_engine_tick(r->e);
+    if (after_step(r, step, (double)(n_new - n_step) * tau, max_active_bin(n_new - n_step), tot,
+                   msg))
+      return EXIT_FAILED;
+    n_step = n_new;
+  }
+  *nsteps = step;
+  return EXIT_OK;
+}
+
+/** @brief Step the engine to the end (run_global or run_bins) and finish the run. */
+static int run_steps(struct run *r, char *msg) {
+  const double t_start = refsph_engine_time(r->e);
+  struct run_totals tot = {0, 0, 0, 0};
+  long step = 0;
+  const int code = r->params.integrator == REFSPH_INTEGRATOR_BINS
+                       ? run_bins(r, &tot, &step, msg)
+                       : run_global(r, &tot, &step, msg);
+  if (code != EXIT_OK) return code;
+  if (r->params.integrator != REFSPH_INTEGRATOR_BINS && r->opt->snapshots > 0 &&
+      write_snapshot(r, msg))
+    return EXIT_FAILED;
   r->n_steps = step;
   if (write_manifest(r, "complete", msg)) return EXIT_FAILED;
-  printf("refsph: %ld steps, t = %.9g -> %.9g, %zu particles, %d thread%s (%s): engine %.3f s "
-         "(%.3f ms/step; tasks %.3f s, other phases %.3f s), %d snapshots in %.3f s\n",
+  printf("refsph: %ld steps, t = %.9g -> %.9g, %zu particles, %d thread%s (%s, %s): engine "
+         "%.3f s (%.3f ms/step; tasks %.3f s, other phases %.3f s), %lld particle updates, %d "
+         "snapshots in %.3f s\n",
          step, t_start, refsph_engine_time(r->e), r->ics->n, r->params.threads,
-         r->params.threads == 1 ? "" : "s", mode_names[r->params.mode == 1], wall,
-         step ? 1e3 * wall / (double)step : 0.0, tasked, untasked, r->written, r->io_time);
+         r->params.threads == 1 ? "" : "s", mode_names[r->params.mode == 1],
+         integrator_names[r->params.integrator == REFSPH_INTEGRATOR_BINS], tot.wall,
+         step ? 1e3 * tot.wall / (double)step : 0.0, tot.tasked, tot.untasked, tot.updates,
+         r->written, r->io_time);
   return EXIT_OK;
 }
 
@@ -619,6 +816,10 @@ static void send_ics(int fd, const char *path) {
     ok = write_all(fd, &c, sizeof c);
     for (size_t k = 0; ok && k < sizeof arrays / sizeof arrays[0]; k++)
       ok = write_all(fd, *arrays[k].a, c.n * arrays[k].size);
+    const struct io_field *t = io_field_table(NULL);
+    for (int k = 0; ok && c.restart && k < IO_FIELD_COUNT; k++)
+      if (io_is_restart_row(k))
+        ok = write_all(fd, c.field[k], c.n * (size_t)t[k].components * sizeof(double));
   }
   _exit(ok ? 0 : 1);
 }
@@ -632,10 +833,18 @@ static int receive_ics(int fd, struct io_ics *ics, int *status, char *m) {
   struct { void **a; size_t size; } arrays[] = ICS_ARRAYS(ics);
   const size_t count = sizeof arrays / sizeof arrays[0];
   for (size_t k = 0; k < count; k++) *arrays[k].a = NULL;
+  for (int k = 0; k < IO_FIELD_COUNT; k++) ics->field[k] = NULL; /* the child's pointers */
   int ok = 1;
   for (size_t k = 0; ok && k < count; k++) {
     *arrays[k].a = malloc(ics->n * arrays[k].size);
     ok = *arrays[k].a != NULL && read_all(fd, *arrays[k].a, ics->n * arrays[k].size);
+  }
+  const struct io_field *t = io_field_table(NULL);
+  for (int k = 0; ok && ics->restart && k < IO_FIELD_COUNT; k++) {
+    if (!io_is_restart_row(k)) continue;
+    const size_t bytes = ics->n * (size_t)t[k].components * sizeof(double);
+    ics->field[k] = malloc(bytes);
+    ok = ics->field[k] != NULL && read_all(fd, ics->field[k], bytes);
   }
   if (!ok) io_ics_clean(ics);
   return ok;
@@ -688,6 +897,78 @@ static int fail(int code, const char *msg) {
   return code;
 }
 
+/** @brief Whether one of the --set options names parameter @p name. */
+static int set_given(const struct options *o, const char *name) {
+  const size_t len = strlen(name);
+  for (int k = 0; k < o->nsets; k++)
+    if (strncmp(o->sets[k], name, len) == 0 && o->sets[k][len] == '=') return 1;
+  return 0;
+}
+
+/**
+ * @brief Settle the integrator, the end time and the output series of the run (a
+ * restart file continues its own, formats.md §2 "Restart files"), before anything is
+ * computed. @return 0, or -1 with @p msg set (bad usage)
+ */
+static int plan_run(struct options *o, const struct io_ics *ics, struct refsph_params *p,
+                    double t_start, struct run *r, char *msg) {
+  const int line = ics->restart && isfinite(ics->time_begin);
+  if (ics->restart) {
+    if (set_given(o, "integrator") && p->integrator != ics->integrator)
+      return snprintf(msg, MSG_LEN, "%.700s is a restart file of a run with integrator = %s: "
+                      "it continues with it (drop --set integrator)", o->ics,
+                      integrator_names[ics->integrator]), -1;
+    p->integrator = ics->integrator;
+    if (line && !o->has_t_end) {
+      o->has_t_end = 1;
+      o->t_end = ics->time_end;
+    }
+  }
+  const int bins = p->integrator == REFSPH_INTEGRATOR_BINS;
+  if (bins && o->dt > 0)
+    return snprintf(msg, MSG_LEN, "--dt: a fixed dt needs integrator = global "
+                    "(--set integrator=global)"), -1;
+  if (!o->has_t_end && (bins || o->steps == 0))
+    return snprintf(msg, MSG_LEN, bins ? "integrator = bins needs --t-end T: its time line "
+                    "runs from the start time to T" : "one of --t-end T or --steps K is "
+                    "required"), -1;
+  if (o->has_t_end && !(o->t_end > t_start))
+    return snprintf(msg, MSG_LEN, "--t-end %.17g is not after the start time %.17g of %.900s",
+                    o->t_end, t_start, o->ics), -1;
+  /* The series: a restart to the end of its time line continues the first run's. */
+  const int continues = line && o->t_end == ics->time_end;
+  if (ics->restart && bins && !continues)
+    return snprintf(msg, MSG_LEN, "--t-end %.17g is not the end %.17g of the time line of the "
+                    "restart file %.600s: a run with time bins continues on its time line",
+                    o->t_end, ics->time_end, o->ics), -1;
+  r->series_begin = continues ? ics->time_begin : t_start;
+  r->series_end = o->t_end;
+  return 0;
+}
+
+/**
+ * @brief Give a new engine the whole state of a restart file instead of initialising
+ * it: every field, the time line and tick, the time and the step the state asks for.
+ * The positions are set again last, so that the cells are rebuilt at the first step, as
+ * they are in the first run after it wrote the file (write_snapshot).
+ */
+static int restart_engine(struct refsph_engine *e, const struct io_ics *ics,
+                          const struct run *r, double t_start) {
+  const struct io_field *t = io_field_table(NULL);
+  int status = REFSPH_OK;
+  for (int k = 0; k < IO_FIELD_COUNT && status == REFSPH_OK; k++)
+    if (io_is_restart_row(k)) status = refsph_engine_set_field(e, t[k].field, ics->field[k]);
+  if (status == REFSPH_OK && isfinite(ics->time_begin) &&
+      r->series_begin == ics->time_begin)
+    status = refsph_engine_set_timeline(e, ics->time_begin, ics->time_end, ics->tick);
+  else if (status == REFSPH_OK && r->opt->has_t_end)
+    status = refsph_engine_set_timeline(e, t_start, r->opt->t_end, 0);
+  if (status != REFSPH_OK) return status;
+  if (r->params.integrator != REFSPH_INTEGRATOR_BINS) refsph_engine_set_time(e, t_start);
+  refsph_engine_set_dt(e, ics->dt);
+  return refsph_engine_set_field(e, "x", ics->x);
+}
+
 int main(int argc, char **argv) {
   struct options opt;
   char msg[MSG_LEN] = "";
@@ -716,6 +997,7 @@ int main(int argc, char **argv) {
   memcpy(params.box, ics.box, sizeof params.box);
   const double t_start = ics.has_time ? ics.time : 0.0;
   int code = EXIT_OK;
+  FILE *log = NULL;
   struct run r;
   struct outdir od;
   memset(&r, 0, sizeof r);
@@ -737,19 +1019,31 @@ int main(int argc, char **argv) {
     strcat(command, k == 0 ? "refsph" : argv[k]);
   }
   r.command = command;
-  if (opt.has_t_end && !(opt.t_end > t_start)) {
-    snprintf(msg, sizeof msg, "--t-end %.17g is not after the start time %.17g of %s",
-             opt.t_end, t_start, opt.ics);
+  if (plan_run(&opt, &ics, &params, t_start, &r, msg)) {
     code = fail(EXIT_USAGE, msg);
     goto done;
   }
-  status = refsph_engine_create(&params, ics.n, ics.id, ics.x, ics.v, ics.m, ics.h, ics.u, &r.e,
-                                msg, sizeof msg);
+  r.params = params;
+  /* A restart file's v is the predicted velocity (PredictedVelocities). */
+  status = refsph_engine_create(&params, ics.n, ics.id, ics.x,
+                                ics.restart ? ics.field[IO_FIELD_V] : ics.v, ics.m, ics.h,
+                                ics.u, &r.e, msg, sizeof msg);
   if (status != REFSPH_OK) {
     code = fail(exit_code(status, 1), msg);
     goto done;
   }
-  refsph_engine_set_time(r.e, t_start);
+  if (ics.restart)
+    status = restart_engine(r.e, &ics, &r, t_start);
+  else if (opt.has_t_end)
+    status = refsph_engine_set_timeline(r.e, t_start, opt.t_end, 0);
+  else
+    refsph_engine_set_time(r.e, t_start);
+  if (status != REFSPH_OK) {
+    snprintf(msg, sizeof msg, "%s%.900s: %s", ics.restart ? "restarting from " : "",
+             opt.ics, refsph_errmsg(r.e));
+    code = fail(exit_code(status, 1), msg);
+    goto done;
+  }
   /* The output directory is checked (and locked) before anything is computed. */
   if (opt.snapshots > 0) {
     if (outdir_prepare(&od, opt.out, opt.overwrite, msg)) {
@@ -758,16 +1052,25 @@ int main(int argc, char **argv) {
     }
     r.od = &od;
   }
+  if (opt.log != NULL) {
+    if ((log = fopen(opt.log, "w")) == NULL || fprintf(log, "%s\n", LOG_HEADER) < 0 ||
+        fflush(log) != 0) {
+      snprintf(msg, sizeof msg, "--log %.900s: cannot write it: %s", opt.log, strerror(errno));
+      code = fail(EXIT_USAGE, msg);
+      goto done;
+    }
+    r.log = log;
+  }
   const double t_init = now();
-  if ((status = refsph_engine_initialise(r.e)) != REFSPH_OK) {
+  if (!ics.restart && (status = refsph_engine_initialise(r.e)) != REFSPH_OK) {
     snprintf(msg, sizeof msg, "initialising at t = %.17g: %s", t_start, refsph_errmsg(r.e));
     code = fail(exit_code(status, 1), msg);
     goto done;
   }
   if (!opt.quiet)
-    printf("refsph: %s: %zu particles, %dD, box %g x %g x %g; read %.3f s, initialised %.3f s\n",
+    printf("refsph: %s: %zu particles, %dD, box %g x %g x %g; read %.3f s, %s %.3f s\n",
            opt.ics, ics.n, ics.dim, ics.box[0], ics.box[1], ics.box[2], t_init - t_read,
-           now() - t_init);
+           ics.restart ? "restarted (no initialisation)" : "initialised", now() - t_init);
   if (opt.snapshots > 0) {
     size_t nt;
     const struct io_field *t = io_field_table(&nt);
@@ -789,6 +1092,8 @@ int main(int argc, char **argv) {
   }
 
 done:
+  if (log != NULL && fclose(log) != 0 && code == EXIT_OK)
+    code = fail(EXIT_FAILED, "cannot finish writing the --log file");
   outdir_release(&od);
   free(command);
   for (int k = 0; k < IO_FIELD_COUNT; k++) free(r.buf[k]);

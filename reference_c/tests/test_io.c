@@ -396,12 +396,16 @@ static void snap_make(struct snap_data *d, struct io_snapshot *s, size_t n, int 
     if (k == IO_FIELD_ID || k == IO_FIELD_ENTROPY) continue;
     d->f[k] = malloc(n * (size_t)t[k].components * sizeof(double));
     for (size_t i = 0; i < n * (size_t)t[k].components; i++)
-      d->f[k][i] = 0.5 + (double)k + (double)i / (double)(4 * n);
+      d->f[k][i] = t[k].type == IO_TYPE_INT8 ? (double)((k + i) % 57)
+                                             : 0.5 + (double)k + (double)i / (double)(4 * n);
     s->field[k] = d->f[k];
   }
   for (size_t i = 0; i < n; i++) {
     d->id[i] = (int64_t)(n - i) * 3;
-    for (int c = dim; c < 3; c++) d->f[IO_FIELD_X][3 * i + c] = d->f[IO_FIELD_V][3 * i + c] = 0;
+    for (int c = dim; c < 3; c++)
+      d->f[IO_FIELD_X][3 * i + c] = d->f[IO_FIELD_V][3 * i + c] =
+          d->f[IO_FIELD_V_SNAPSHOT][3 * i + c] = d->f[IO_FIELD_V_FULL][3 * i + c] =
+              d->f[IO_FIELD_A_HYDRO][3 * i + c] = 0;
   }
   s->n = n;
   s->id = d->id;
@@ -420,6 +424,10 @@ static void snap_make(struct snap_data *d, struct io_snapshot *s, size_t n, int 
   s->parameters = d->params;
   s->nparameters = 4;
   s->dt = 0.0625;
+  s->integrator = "bins";
+  s->tick = ((int64_t)1 << 56) + 12;
+  s->time_begin = 0.125;
+  s->time_end = 0.625;
 }
 
 /** @brief Free the arrays of @p d. */
@@ -495,9 +503,23 @@ static void test_snapshot_roundtrip(void) {
              ics.h[i] != d.f[IO_FIELD_H][i] || ics.u[i] != d.f[IO_FIELD_U][i];
       for (int k = 0; k < 3; k++)
         bad |= ics.x[3 * i + k] != d.f[IO_FIELD_X][3 * i + k] ||
-               ics.v[3 * i + k] != d.f[IO_FIELD_V][3 * i + k];
+               ics.v[3 * i + k] != d.f[IO_FIELD_V_SNAPSHOT][3 * i + k];
     }
-    CHECK(!bad, "snapshot arrays read back wrong");
+    CHECK(!bad, "snapshot arrays read back wrong (ICs take Velocities)");
+    /* A restart file: the whole state, v from PredictedVelocities. */
+    CHECK(io_is_restart(p) && ics.restart, "snapshot is not a restart file");
+    CHECK(ics.integrator == REFSPH_INTEGRATOR_BINS && ics.tick == s.tick &&
+              ics.time_begin == 0.125 && ics.time_end == 0.625 && ics.dt == s.dt,
+          "restart header read back wrong");
+    size_t nt;
+    const struct io_field *t = io_field_table(&nt);
+    for (size_t k = 0; k < nt; k++) {
+      CHECK((ics.field[k] != NULL) == io_is_restart_row((int)k), "restart row %zu", k);
+      if (ics.field[k] == NULL) continue;
+      bad = 0;
+      for (size_t i = 0; i < n * (size_t)t[k].components; i++) bad |= ics.field[k][i] != d.f[k][i];
+      CHECK(!bad, "restart field %s read back wrong", t[k].field);
+    }
   }
   io_ics_clean(&ics);
 
@@ -740,7 +762,7 @@ static void test_table(void) {
   static const char *known[] = {"id", "x", "v", "m", "h", "u", "rho", "rho_dh", "wcount",
                                 "wcount_dh", "div_v", "rot_v", "pressure", "soundspeed",
                                 "f_gradh", "balsara", "a_hydro", "u_dt", "h_dt", "v_sig",
-                                "entropy"};
+                                "entropy", "v_full", "u_full", "time_bin", "v_snapshot"};
   size_t nt = 0;
   const struct io_field *t = io_field_table(&nt);
   CHECK(nt == IO_FIELD_COUNT && nt == sizeof known / sizeof known[0], "table has %zu rows", nt);
@@ -768,6 +790,49 @@ static void test_table(void) {
         "entropy exponents at gamma = 5/3: %g %g %g", e[0], e[1], e[2]);
   io_field_exponents(&t[IO_FIELD_RHO], 5.0 / 3.0, e);
   CHECK(e[0] == 1 && e[1] == -3 && e[2] == 0, "density exponents");
+  /* The restart rows (formats.md §2): v is PredictedVelocities in a snapshot and
+   * Velocities in ICs; a snapshot's Velocities is the written-only v_snapshot. */
+  CHECK(strcmp(t[IO_FIELD_V].dataset, "PredictedVelocities") == 0 &&
+            strcmp(t[IO_FIELD_V].ic_dataset, "Velocities") == 0 &&
+            strcmp(t[IO_FIELD_V_SNAPSHOT].dataset, "Velocities") == 0 &&
+            strcmp(t[IO_FIELD_TIME_BIN].dataset, "TimeBins") == 0 &&
+            t[IO_FIELD_TIME_BIN].type == IO_TYPE_INT8 && t[IO_FIELD_ID].type == IO_TYPE_ID,
+        "restart rows");
+  for (size_t k = 0; k < nt; k++)
+    CHECK(t[k].type == IO_TYPE_DOUBLE || k == IO_FIELD_ID || k == IO_FIELD_TIME_BIN,
+          "row %zu: type", k);
+  CHECK(!io_is_restart_row(IO_FIELD_ENTROPY) && !io_is_restart_row(IO_FIELD_V_SNAPSHOT) &&
+            !io_is_restart_row(IO_FIELD_X) && io_is_restart_row(IO_FIELD_V) &&
+            io_is_restart_row(IO_FIELD_TIME_BIN) && io_is_restart_row(IO_FIELD_V_FULL),
+        "restart row selection");
+}
+
+/** @brief A restart file with a bad time bin or time line is refused, naming it. */
+static void test_restart_bad(void) {
+  struct snap_data d;
+  struct io_snapshot s;
+  const size_t n = 12;
+  snap_make(&d, &s, n, 1);
+  d.f[IO_FIELD_TIME_BIN][5] = 60;
+  const char *p = tpath("bad_bin.hdf5");
+  char msg[512] = "";
+  CHECK(io_write_snapshot(p, &s, msg, sizeof msg) == REFSPH_OK, "write: %s", msg);
+  struct io_ics ics;
+  CHECK(io_is_restart(p), "not a restart file");
+  CHECK(io_read_ics(p, &ics, msg, sizeof msg) == REFSPH_EINVAL &&
+            strstr(msg, "time_bin of particle") && strstr(msg, "TimeBins"),
+        "a time bin of 60 read: %s", msg);
+  d.f[IO_FIELD_TIME_BIN][5] = 3;
+  s.time_end = s.time_begin;
+  CHECK(io_write_snapshot(p, &s, msg, sizeof msg) == REFSPH_OK, "write: %s", msg);
+  CHECK(io_read_ics(p, &ics, msg, sizeof msg) == REFSPH_EINVAL && strstr(msg, "TimeLineEnd"),
+        "an empty time line read: %s", msg);
+  s.time_end = 1.0;
+  d.f[IO_FIELD_TIME_BIN][5] = 2.5;
+  CHECK(io_write_snapshot(p, &s, msg, sizeof msg) == REFSPH_EINVAL && strstr(msg, "time_bin"),
+        "a time bin of 2.5 written: %s", msg);
+  CHECK(!io_is_restart(tpath("no_such_file.hdf5")), "a missing file is a restart file");
+  snap_free(&d);
 }
 
 int main(void) {
@@ -784,6 +849,7 @@ int main(void) {
   test_read_bad_content();
   test_snapshot_roundtrip();
   test_snapshot_atomic();
+  test_restart_bad();
   nftw(tmpdir, rm_cb, 16, FTW_DEPTH | FTW_PHYS);
   if (failures) {
     fprintf(stderr, "test_io: %d of %d checks failed\n", failures, checks);
