@@ -109,10 +109,11 @@ def cmd_run(args) -> int:
         threads=args.threads, mode=args.mode, snapshots=args.snapshots,
         outdir=Path(args.output), units=meta.get("units"), progress=not args.quiet,
         overwrite=args.overwrite, command=" ".join(["jaxsph"] + list(args.argv)),
+        restart=bool(meta.get("restart")), log=args.log,
     )
     c = result.conservation
-    print(f"{result.n_steps} steps to t = {result.t:.6g} in {result.wall:.2f} s "
-          f"({args.engine} engine); energy drift {c['energy_drift']:.2e}, "
+    print(f"{result.n_steps} steps ({result.updates} particle updates) to t = {result.t:.6g} "
+          f"in {result.wall:.2f} s ({args.engine} engine, {params.integrator}); energy drift {c['energy_drift']:.2e}, "
           f"momentum change {c['momentum_change']:.2e}; snapshots in {args.output}")
     return EXIT_OK
 
@@ -224,6 +225,9 @@ def _add_run(sub):
     sp.add_argument("-o", "--output", default="out", metavar="DIR")
     sp.add_argument("--overwrite", action="store_true",
                     help="replace another run's series in DIR (removed first)")
+    sp.add_argument("--log", metavar="FILE",
+                    help="step log: one line per step (step, time, dt, smallest and largest "
+                         "active bin, active particles, wake-ups), as SWIFT's timesteps.txt")
     sp.set_defaults(func=cmd_run)
 
 

@@ -45,6 +45,13 @@ class RunResult:
     totals_start: dict
     totals_end: dict
     snapshots: list
+    log: list = dataclasses.field(default_factory=list)
+    bin_histogram: object = None
+
+    @property
+    def updates(self) -> int:
+        """Particle updates of the run (the sum of the step log's active counts)."""
+        return int(sum(r.updates for r in self.log))
 
 
 
@@ -237,10 +244,10 @@ class _Progress:
                                        "[{elapsed}<{remaining}, {postfix}]")
         self.done = 0.0
 
-    def update(self, value, n_steps):
+    def update(self, value, n_steps, activity=""):
         if self.bar is not None:
             self.bar.update(value - self.done)
-            self.bar.set_postfix_str(f"step {n_steps}")
+            self.bar.set_postfix_str(f"step {n_steps}{activity}")
         self.done = value
 
     def close(self):
@@ -248,20 +255,54 @@ class _Progress:
             self.bar.close()
 
 
-class _JaxStepper:
-    """The oracle behind the common stepping interface."""
+def _activity(stepper) -> str:
+    """The progress bar's note on the last step: active particles and the bins in use."""
+    if not stepper.log:
+        return ""
+    row = stepper.log[-1]
+    text = f", {row.updates} active"
+    hist = stepper.histogram
+    if hist is not None and np.any(hist):
+        used = np.flatnonzero(hist)
+        text += f", bins {used[0]}-{used[-1]}"
+    return text
 
-    def __init__(self, state, params):
+
+class _JaxStepper:
+    """The oracle behind the common stepping interface.
+
+    ``restart``: the state is a whole restart state (``io.is_restart_file``): it
+    continues as it is, with no initialisation or start-up. With time bins a new run
+    lays its time line ``[t0, t_end]`` and runs the start-up (`driver.start_bins`).
+    """
+
+    def __init__(self, state, params, t_end=None, restart=False):
         from jaxsph import driver
 
         self.driver = driver
         self.params = params
-        self.state = driver.initialise(state, params)
         self.grid = None
+        self.log = []
+        self.histogram = None
+        if restart:
+            self.state = state
+        elif params.integrator == "bins":
+            self.state, self.grid = driver.start_bins(state, params, t_end)
+        else:
+            self.state = driver.initialise(state, params)
 
     @property
     def t(self):
         return float(self.state.t)
+
+    def reached(self, t_stop):
+        """Whether the run stands at ``t_stop`` (with bins: at its output tick)."""
+        if self.params.integrator != "bins":
+            return self.t >= t_stop
+        from jaxsph.oracle import timeline
+
+        s = self.state
+        return int(s.tick) >= int(timeline.output_tick(t_stop, s.time_begin, s.time_end))
 
     def advance(self, t_stop, max_steps, dt):
         """Step until t_stop (or max_steps); return the number of steps taken."""
@@ -270,6 +311,9 @@ class _JaxStepper:
         self.state, info = self.driver.run(self.state, self.params, t_stop,
                                            max_steps=max_steps, dt=dt, grid=self.grid)
         self.grid = info.grid
+        first = len(self.log)
+        self.log += [row._replace(step=first + j + 1) for j, row in enumerate(info.log)]
+        self.histogram = info.bin_histogram
         return int(info.steps)
 
     def fields(self):
@@ -283,27 +327,74 @@ class _JaxStepper:
 
 
 class _CStepper:
-    """The C engine behind the common stepping interface."""
+    """The C engine behind the common stepping interface (same rules as `_JaxStepper`)."""
 
-    def __init__(self, state, params, threads, mode):
+    def __init__(self, state, params, threads, mode, t_end=None, restart=False):
         from jaxsph import engine_c
 
+        self.params = params
+        self.bins = params.integrator == "bins"
         self.engine = engine_c.Engine.from_state(state, params, threads=threads, mode=mode)
+        self.log = []
+        self.histogram = None
+        self.prev_step_tick = None
+        if restart:
+            return
+        if self.bins:
+            if t_end is None:
+                raise InputError("time bins need an end time (--t-end; it fixes the time "
+                                 "line), or --set integrator=global", field="t_end")
+            self.engine.set_timeline(float(state.t), float(t_end), 0)
         self.engine.initialise()
 
     @property
     def t(self):
         return float(self.engine.time)
 
+    def _n_out(self, t_stop):
+        from jaxsph.oracle import timeline
+
+        tb, te = self.engine.timeline()
+        return int(timeline.output_tick(min(t_stop, te), tb, te))
+
+    def reached(self, t_stop):
+        if not self.bins:
+            return self.t >= t_stop
+        return self.engine.tick >= self._n_out(t_stop)
+
+    def _log_step(self):
+        from jaxsph.driver import StepLogRow
+
+        st = self.engine.stats()
+        if self.bins:
+            row = StepLogRow(len(self.log) + 1, self.t, float(st["dt"]), int(st["bin_min"]),
+                             int(st["bin_max"]), int(st["nactive"]), int(st["nwoken"]))
+        else:
+            row = StepLogRow(len(self.log) + 1, self.t, float(st["dt"]), 0, 0,
+                             self.engine.count, 0)
+        self.log.append(row)
+
     def advance(self, t_stop, max_steps, dt):
         from jaxsph.oracle.integrate import land_on
 
         n = 0
+        if self.bins:
+            n_out = self._n_out(t_stop)
+            while n < max_steps and self.engine.next_tick <= n_out:
+                self.engine.step()
+                self._log_step()
+                n += 1
+            if n < max_steps and self.engine.tick < n_out:
+                self.engine.drift_to(n_out)
+            self.histogram = np.bincount(self.engine.get("time_bin").astype(int),
+                                         minlength=57)
+            return n
         while n < max_steps and self.t < t_stop:
             size, last = land_on(self.t, dt if dt is not None else self.engine.dt, t_stop)
             self.engine.step(size)
             if last:
                 self.engine.set_time(t_stop)
+            self._log_step()
             n += 1
         return n
 
@@ -317,9 +408,39 @@ class _CStepper:
         self.engine.close()
 
 
+class StepLog:
+    """The step log of ``--log FILE`` (``docs/timebins.md``): a header, one line per step.
+
+    Lines are appended and flushed as the steps are taken, so a killed run keeps
+    what it logged; the file is created (truncated) when the run starts.
+    """
+
+    def __init__(self, path):
+        from jaxsph.driver import step_log_header
+
+        self.path = Path(path)
+        try:
+            self.fh = open(self.path, "w", encoding="utf-8")  # noqa: SIM115
+        except OSError as err:
+            raise InputError(f"--log {path}: cannot write: {err.strerror or err}",
+                             field="log") from None
+        self.fh.write(step_log_header() + "\n")
+        self.fh.flush()
+        self.written = 0
+
+    def update(self, rows):
+        for row in rows[self.written:]:
+            self.fh.write(row.line() + "\n")
+        self.written = len(rows)
+        self.fh.flush()
+
+    def close(self):
+        self.fh.close()
+
+
 def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads=1,
         mode="symmetric", snapshots=2, outdir=None, units=None, progress=True,
-        desc="run", overwrite=False, command=None) -> RunResult:
+        desc="run", overwrite=False, command=None, restart=False, log=None) -> RunResult:
     """Initialise and run a state to ``t_end`` or for ``steps`` steps.
 
     Parameters
@@ -355,6 +476,11 @@ def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads
         refusing (`OutputDir`).
     command : str, optional
         The command line recorded in the manifest (default: ``sys.argv``).
+    restart : bool
+        ``state`` is a whole restart state (read from a restart snapshot,
+        ``io.is_restart_file``): continue it without initialisation or start-up.
+    log : path, optional
+        Write the step log there (`StepLog`).
 
     Returns
     -------
@@ -371,23 +497,32 @@ def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads
     if snapshots > 0 and outdir is None:
         raise ValueError("snapshots need an output directory")
     params = params.check()
+    if params.integrator == "bins":
+        if dt is not None:
+            raise InputError(f"a fixed dt ({checks.fmt(dt)}) needs integrator = global "
+                             "(--set integrator=global); with time bins each particle takes "
+                             "its own step", field="dt")
+        if t_end is None and not restart:
+            raise InputError("time bins need an end time (--t-end; it fixes the time line), "
+                             "or --set integrator=global for --steps", field="t_end")
     out = OutputDir(outdir, overwrite).acquire() if outdir is not None and snapshots > 0 else None
     try:
         return _run(state, params, out, engine=engine, t_end=t_end, steps=steps, dt=dt,
                     threads=threads, mode=mode, snapshots=snapshots, units=units,
-                    progress=progress, desc=desc, command=command)
+                    progress=progress, desc=desc, command=command, restart=restart, log=log)
     finally:
         if out is not None:
             out.release()
 
 
 def _run(state, params, out, *, engine, t_end, steps, dt, threads, mode, snapshots, units,
-         progress, desc, command) -> RunResult:
+         progress, desc, command, restart=False, log=None) -> RunResult:
     from jaxsph import __version__, io
 
     wall0 = time.perf_counter()
-    stepper = _JaxStepper(state, params) if engine == "jax" else _CStepper(
-        state, params, threads, mode)
+    stepper = _JaxStepper(state, params, t_end, restart) if engine == "jax" else _CStepper(
+        state, params, threads, mode, t_end, restart)
+    step_log = StepLog(log) if log is not None else None
     code = "jaxsph" if engine == "jax" else "refsph"
     t0 = stepper.t
     if t_end is not None and not t_end >= t0:
@@ -425,16 +560,18 @@ def _run(state, params, out, *, engine, t_end, steps, dt, threads, mode, snapsho
         for mark in goal_marks:
             while True:
                 if steps is None:
-                    if stepper.t >= mark:
+                    if stepper.reached(mark):
                         break
                     # Advance in chunks so the bar moves; each chunk is one jitted loop.
                     n_steps += stepper.advance(mark, 64, dt)
-                    bar.update(stepper.t - t0, n_steps)
+                    bar.update(stepper.t - t0, n_steps, _activity(stepper))
                 else:
                     if n_steps >= mark:
                         break
                     n_steps += stepper.advance(float("inf"), min(64, mark - n_steps), dt)
-                    bar.update(n_steps, n_steps)
+                    bar.update(n_steps, n_steps, _activity(stepper))
+                if step_log is not None:
+                    step_log.update(stepper.log)
             if mark in marks:
                 write(len(written))
         end = diagnostics.totals(stepper.fields())
@@ -453,6 +590,9 @@ def _run(state, params, out, *, engine, t_end, steps, dt, threads, mode, snapsho
         raise
     finally:
         bar.close()
+        if step_log is not None:
+            step_log.close()
+        log_rows, histogram = stepper.log, stepper.histogram
         stepper.close()
     return RunResult(final, t, n_steps, time.perf_counter() - wall0,
-                     diagnostics.drift(start, end), start, end, written)
+                     diagnostics.drift(start, end), start, end, written, log_rows, histogram)
