@@ -161,6 +161,129 @@ def test_snapshot_round_trip_every_field(tmp_path, dim):
     assert meta["time"] == 0.125 and meta["code"] == "jaxsph" and meta["dim"] == dim
 
 
+def restart_state(dim=2, n=40, seed=3):
+    """A mid-run time-bin state: bins 1..50, v_full != v, a tick between steps."""
+    state, params = small_state(n=n, dim=dim, seed=seed)
+    rng = np.random.default_rng(seed)
+    v_full = np.asarray(state.v) + rng.normal(size=(n, 3)) * 1e-3
+    v_full[:, dim:] = 0.0
+    a = rng.normal(size=(n, 3))
+    a[:, dim:] = 0.0
+    state = state.replace(v_full=jnp.asarray(v_full), a_hydro=jnp.asarray(a),
+                          u_full=state.u * 1.01,
+                          time_bin=jnp.asarray(rng.integers(1, 51, n), dtype=jnp.int32),
+                          tick=jnp.asarray(2**56 + 3 * 2**20 + 12345, dtype=jnp.int64),
+                          time_begin=jnp.asarray(0.125), time_end=jnp.asarray(0.625))
+    return state, params.replace(integrator="bins")
+
+
+def spec_output_velocity(v_full, a, bins, n_o, tau):
+    """timebins.md §7 written out in numpy: v_full + a (n_o - c) tau, c the step's middle."""
+    d = 2 ** (bins.astype(np.int64) + 1)
+    beg = d * ((n_o - 1) // d)
+    end = np.where(n_o % d == 0, n_o, d * (n_o // d) + d)
+    c = (beg + end) // 2
+    return v_full + a * ((n_o - c).astype(np.float64) * tau)[:, None]
+
+
+@pytest.mark.parametrize("integrator", ["bins", "global"])
+def test_snapshot_is_a_restart_file(tmp_path, integrator):
+    """Every field and scalar of a time-bin state comes back exactly (formats.md §2)."""
+    state, params = restart_state()
+    params = params.replace(integrator=integrator)
+    path = tmp_path / "snapshot_0001.hdf5"
+    io.write_snapshot(path, state, params)
+    assert io.is_restart_file(path)
+    back, meta = io.read_snapshot(path)
+    assert_fields_equal(state, back, list(PARTICLE_FIELDS) + ["t", "dt", "error", "tick",
+                                                              "time_begin", "time_end"])
+    assert meta["restart"] and meta["integrator"] == integrator and meta["absent"] == ()
+    assert meta["params"] == params
+    with h5py.File(path) as f:
+        hdr, gas = f["Header"].attrs, f["PartType0"]
+        assert hdr["Integrator"] == integrator.encode()
+        assert hdr["IntegerTime"].dtype == np.int64 and hdr["IntegerTime"].shape == (1,)
+        assert hdr["IntegerTime"][0] == int(state.tick)
+        assert hdr["TimeLineBegin"][0] == 0.125 and hdr["TimeLineEnd"][0] == 0.625
+        assert gas["TimeBins"].dtype == np.int8
+        np.testing.assert_array_equal(gas["PredictedVelocities"][()], np.asarray(state.v))
+        np.testing.assert_array_equal(gas["FullVelocities"][()], np.asarray(state.v_full))
+        np.testing.assert_array_equal(gas["FullInternalEnergies"][()], np.asarray(state.u_full))
+        vel = gas["Velocities"][()]
+    if integrator == "global":
+        np.testing.assert_array_equal(vel, np.asarray(state.v))
+    else:
+        tau = (0.625 - 0.125) / 2**57
+        want = spec_output_velocity(np.asarray(state.v_full), np.asarray(state.a_hydro),
+                                    np.asarray(state.time_bin), int(state.tick), tau)
+        np.testing.assert_array_equal(vel, want)
+        assert not np.array_equal(vel, np.asarray(state.v))
+    # As initial conditions the file starts a run from its Velocities.
+    ics, _ = io.read_ics(path)
+    np.testing.assert_array_equal(np.asarray(ics.v), vel)
+
+
+def test_output_velocity_at_step_ticks(tmp_path):
+    """A particle that starts a step at the output tick gets v + a dt(b) (timebins.md §7).
+
+    Its step [4D, 5D] has just ended (beg names it), c = 4.5 D: the output is
+    v_full + a (D/2) tau, which after kick1 (v_full = v + a (D/2) tau) is v + a D tau.
+    """
+    state, params = restart_state(dim=1, n=8)
+    d = 2**21  # bin 20
+    state = state.replace(time_bin=jnp.full(8, 20, dtype=jnp.int32), tick=jnp.asarray(5 * d))
+    io.write_snapshot(tmp_path / "s.hdf5", state, params)
+    tau = 0.5 / 2**57
+    with h5py.File(tmp_path / "s.hdf5") as f:
+        vel = f["PartType0/Velocities"][()]
+    np.testing.assert_array_equal(vel, np.asarray(state.v_full) + np.asarray(state.a_hydro)
+                                  * (float(d // 2) * tau))
+
+
+def test_restart_file_predicate(tmp_path):
+    state, params = restart_state()
+    io.write_ics(tmp_path / "ics.hdf5", state, params.box, params.dim)
+    assert not io.is_restart_file(tmp_path / "ics.hdf5")
+    assert not io.is_restart_file(tmp_path / "missing.hdf5")
+    (tmp_path / "text.hdf5").write_text("not hdf5")
+    assert not io.is_restart_file(tmp_path / "text.hdf5")
+    for drop in ("PartType0/TimeBins", "PartType0/FullVelocities", "Header:IntegerTime",
+                 "Header:Integrator"):
+        path = tmp_path / f"s_{drop.replace('/', '_').replace(':', '_')}.hdf5"
+        io.write_snapshot(path, state, params)
+        assert io.is_restart_file(path)
+        with h5py.File(path, "a") as f:
+            if ":" in drop:
+                del f["Header"].attrs[drop.split(":")[1]]
+            else:
+                del f[drop]
+        assert not io.is_restart_file(path), drop
+        back, meta = io.read_snapshot(path)  # still a snapshot
+        assert not meta["restart"]
+
+
+@pytest.mark.parametrize("mutate, words", [
+    (lambda f: f["PartType0/PredictedVelocities"].__setitem__((3, 0), np.nan),
+     ["/PartType0/PredictedVelocities", "particle"]),
+    (lambda f: f["Header"].attrs.__setitem__("Integrator", np.bytes_(b"leapfrog")),
+     ["Integrator", "leapfrog"]),
+    (lambda f: f["Header"].attrs.__setitem__("IntegerTime", np.array([-1], dtype=np.int64)),
+     ["IntegerTime"]),
+    (lambda f: f["Header"].attrs.__setitem__("TimeLineEnd", np.array([0.0])),
+     ["TimeLineEnd"]),
+])
+def test_bad_restart_attributes(tmp_path, mutate, words):
+    state, params = restart_state()
+    path = tmp_path / "s.hdf5"
+    io.write_snapshot(path, state, params)
+    with h5py.File(path, "a") as f:
+        mutate(f)
+    with pytest.raises(io.ICError) as err:
+        io.read_snapshot(path)
+    msg = str(err.value)
+    assert "\n" not in msg and all(w in msg for w in words), msg
+
+
 def test_snapshot_entropies(tmp_path):
     state, params = small_state()
     params = params.replace(gamma=1.4)
@@ -301,6 +424,16 @@ def test_swiftsimio_loads_snapshot(tmp_path, system):
     assert np.asarray(data.metadata.gas_gamma).reshape(-1)[0] == pytest.approx(5 / 3)
     assert data.gas.entropies.units.dimensions == (unyt.g**(-2 / 3) * unyt.cm**4
                                                    / unyt.s**2).units.dimensions
+    # The restart datasets load with their units; TimeBins is dimensionless.
+    for attr, field, cgs_unit, exps in (
+            ("predicted_velocities", "v", "cm/s", (0, 1, -1, 0, 0)),
+            ("full_velocities", "v_full", "cm/s", (0, 1, -1, 0, 0)),
+            ("full_internal_energies", "u_full", "cm**2/s**2", (0, 2, -2, 0, 0))):
+        got = np.asarray(getattr(data.gas, attr).to(cgs_unit).value)
+        want = np.asarray(getattr(state, field)) * us.factor(exps)
+        np.testing.assert_allclose(got, want, rtol=rtol, atol=0, err_msg=attr)
+    assert data.gas.time_bins.units == unyt.dimensionless
+    np.testing.assert_array_equal(np.asarray(data.gas.time_bins.value), np.asarray(state.time_bin))
 
 
 def test_swiftsimio_loads_ics(tmp_path):
