@@ -151,7 +151,8 @@ def cmd_crosscheck(args) -> int:
     steps = args.steps if args.steps is not None or args.t_end is not None else 5
     report = crosscheck.run(state, params, steps=steps, threads=args.threads,
                             mode=args.mode, lockstep=not args.free, rtol=args.rtol,
-                            dt=args.dt, t_end=args.t_end, progress=not args.quiet)
+                            dt=args.dt, t_end=args.t_end, progress=not args.quiet,
+                            time_end=getattr(info, "t_end", None))
     if args.report:
         report.write_json(args.report)
     print(report.summary())

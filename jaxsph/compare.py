@@ -15,6 +15,9 @@ import numpy as np
 #: Fields compared after every step (equations.md §6), in report order.
 COMPARED_FIELDS = ("x", "v", "u", "h", "rho", "pressure", "a_hydro", "u_dt", "h_dt", "v_sig",
                    "dt")
+#: With time bins also the full values and the bins (compared exactly: any difference in
+#: a bin is a different active set).
+COMPARED_FIELDS_BINS = COMPARED_FIELDS + ("v_full", "u_full", "time_bin")
 #: The lockstep tolerance (equations.md §6).
 RTOL_LOCKSTEP = 1e-10
 #: Free-run divergence that is reported as "the first step beyond" (equations.md §6).

@@ -21,12 +21,28 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxsph.compare import COMPARED_FIELDS, RTOL_FREE, RTOL_LOCKSTEP, compare_states
+from jaxsph.compare import (
+    COMPARED_FIELDS,
+    COMPARED_FIELDS_BINS,
+    RTOL_FREE,
+    RTOL_LOCKSTEP,
+    compare_states,
+)
 from jaxsph.files import write_text
+
+#: What each phase of a step with time bins produces (``docs/timebins.md`` §4), in order.
+BIN_PHASE_FIELDS = {
+    "drift": ("x", "v", "u", "h", "rho", "pressure", "soundspeed"),
+    "density": ("h", "rho", "rho_dh", "wcount", "wcount_dh", "div_v", "rot_v", "pressure",
+                "soundspeed", "f_gradh", "balsara"),
+    "force": ("a_hydro", "u_dt", "h_dt", "v_sig"),
+    "kick2": ("v", "u", "v_full", "u_full", "pressure", "soundspeed", "v_sig"),
+    "timestep": ("time_bin", "v_full", "u_full", "dt"),
+}
 
 #: What each phase produces, for the phase-by-phase localisation.
 PHASE_FIELDS = {
-    "drift": ("x", "v", "u", "h", "rho"),
+    "drift": ("x", "v", "u", "v_full", "u_full", "h", "rho"),
     "density": ("h", "rho", "rho_dh", "wcount", "wcount_dh", "div_v", "rot_v", "pressure",
                 "soundspeed", "f_gradh", "balsara"),
     "force": ("a_hydro", "u_dt", "h_dt", "v_sig"),
@@ -257,7 +273,8 @@ def check_report_path(path) -> Path:
 
 def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "symmetric",
         lockstep: bool = True, rtol: float | None = None, dt: float | None = None,
-        t_end: float | None = None, progress: bool = True) -> CrosscheckReport:
+        t_end: float | None = None, progress: bool = True,
+        time_end: float | None = None) -> CrosscheckReport:
     """Cross-check the C engine against the oracle.
 
     Parameters
@@ -283,6 +300,9 @@ def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "sym
         Stop at this time (the last step lands on it).
     progress : bool
         Progress bar.
+    time_end : float, optional
+        With time bins: the end of the time line (default ``t_end``; a case's end
+        time, so that the steps compared are the ones of a run of the case).
 
     Returns
     -------
@@ -298,6 +318,9 @@ def run(state, params, steps: int | None = 5, threads: int = 1, mode: str = "sym
         rtol = RTOL_LOCKSTEP if lockstep else RTOL_FREE
     params = params.check()
     box = np.asarray(params.box, dtype=float)
+    if params.integrator == "bins":
+        return _run_bins(state, params, steps, threads, mode, lockstep, rtol, dt, t_end,
+                         progress, time_end)
     oracle = driver.initialise(state, params)
     report = CrosscheckReport("lockstep" if lockstep else "free", rtol, oracle.n, [])
     bar = None
@@ -410,3 +433,182 @@ def _relative_l1(a, b) -> float:
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     return float(np.sum(np.abs(a - b)) / np.sum(np.abs(a)))
+
+
+# ---------------------------------------------------------------------------
+# With time bins (docs/timebins.md)
+
+
+def _run_bins(state, params, steps, threads, mode, lockstep, rtol, dt, t_end, progress,
+              time_end):
+    """`run` with time bins: both engines start up on the same time line, then step.
+
+    The start-up is compared first (step 0: the first bins must be the same); then,
+    in lockstep, before every step the C engine takes the oracle's state (bins,
+    tick, full and predicted values); both step to the next tick and every field of
+    `COMPARED_FIELDS_BINS` is compared, the bins exactly. A free run compares two
+    independent trajectories step by step.
+    """
+    from jaxsph import driver, engine_c
+    from jaxsph.checks import InputError
+
+    if dt is not None:
+        raise InputError(f"a fixed dt ({dt!r}) needs integrator = global; with time bins "
+                         "each particle takes its own step", field="dt")
+    line_end = time_end if time_end is not None else t_end
+    if line_end is None:
+        raise InputError("time bins need the end of the time line: give t_end (or the "
+                         "case's end time)", field="t_end")
+    box = np.asarray(params.box, dtype=float)
+    t0 = float(np.asarray(state.t))
+    oracle, grid = driver.start_bins(state, params, float(line_end))
+    report = CrosscheckReport("lockstep" if lockstep else "free", rtol, oracle.n, [])
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=steps, unit="step", desc="crosscheck", leave=False)
+    end = float(line_end) if t_end is None else float(t_end)
+    max_steps = steps if steps is not None else 10**9
+    with engine_c.Engine.from_state(state, params, threads=threads, mode=mode) as eng:
+        eng.set_timeline(t0, float(line_end), 0)
+        eng.initialise()
+        diffs = compare_states(oracle.to_numpy(), eng.fields(), fields=COMPARED_FIELDS_BINS,
+                               box=box, dim=params.dim)
+        bad = _worst_bins(diffs, rtol)
+        report.steps.append(StepRecord(0, float(oracle.t), float(oracle.dt), diffs, bad is None))
+        if bad is not None:
+            report.failure = {"step": 0, **bad.as_dict(), "phase": None}
+        elif lockstep:
+            _lockstep_bins(report, oracle, eng, params, box, grid, end, max_steps, rtol, bar)
+        else:
+            _free_run_bins(report, oracle, eng, params, box, grid, end, max_steps, rtol, bar)
+    if bar is not None:
+        bar.close()
+    return report
+
+
+def _worst_bins(diffs: dict, rtol: float):
+    """`_worst`, with the bins compared exactly."""
+    bins_diff = diffs.get("time_bin")
+    if bins_diff is not None and bins_diff.max_rel > 0:
+        return bins_diff
+    return _worst({k: d for k, d in diffs.items() if k != "time_bin"}, rtol)
+
+
+def _n_out(state, t_end):
+    from jaxsph.oracle import timeline
+
+    return int(timeline.output_tick(t_end, float(state.time_begin), float(state.time_end)))
+
+
+def _lockstep_bins(report, oracle, eng, params, box, grid, end, max_steps, rtol, bar):
+    """Lockstep with bins: the C engine takes the oracle's state before every step."""
+    from jaxsph import driver
+    from jaxsph.oracle import timeline
+
+    n_out = _n_out(oracle, end)
+    k = 0
+    while k < max_steps and int(timeline.next_tick(oracle.tick, oracle.time_bin)) <= n_out:
+        k += 1
+        eng.set_state(oracle)
+        start = oracle
+        phases, info, grid = driver.bins_step_phases(oracle, params, grid)
+        oracle = phases.timestep
+        eng.step()
+        diffs = compare_states(oracle.to_numpy(), eng.fields(), fields=COMPARED_FIELDS_BINS,
+                               box=box, dim=params.dim)
+        bad = _worst_bins(diffs, rtol)
+        c_active = eng.stats()["nactive"]
+        if bad is None and c_active != int(info.updates):
+            report.failure = {"step": k, "reason": f"active particles: oracle "
+                              f"{int(info.updates)}, C {c_active}"}
+        report.steps.append(StepRecord(k, float(oracle.t), float(oracle.t - start.t), diffs,
+                                       bad is None and report.failure is None))
+        if bar is not None:
+            bar.update(1)
+        if bad is not None:
+            report.failure = {"step": k, **bad.as_dict()}
+            loc = localise_bins(phases, params, eng, rtol)
+            if loc:
+                report.failure.update(loc)
+        if report.failure is not None:
+            return
+
+
+def localise_bins(phases, params, engine, rtol: float) -> dict | None:
+    """Run one step with bins phase by phase in the C engine; name the first that differs.
+
+    Each C phase starts from the oracle's input to it (``Engine.set_state``):
+    drift from the start, density from the drifted state, force from the density
+    phase's, kick2 from the force phase's, the time step (new bins, limiter, kick1)
+    from kick2's. The C engine keeps ``min_ngb`` from its own force phase, which ran
+    on the oracle's input just before.
+    """
+    box = np.asarray(params.box, dtype=float)
+    order = [("drift", "start"), ("density", "drift"), ("force", "density"),
+             ("kick2", "force"), ("timestep", "kick2")]
+    n = int(phases.drift.tick)
+    for phase, start in order:
+        engine.set_state(getattr(phases, start))
+        if phase == "drift":
+            engine.drift_to(n)
+        elif phase == "kick2":
+            engine.kick2(0.0)
+        else:
+            getattr(engine, phase)()
+        got = engine.fields()
+        want = getattr(phases, phase).to_numpy()
+        diffs = compare_states(want, got, fields=BIN_PHASE_FIELDS[phase], box=box,
+                               dim=params.dim)
+        bad = _worst_bins(diffs, rtol)
+        if bad is not None:
+            return {"phase": phase, "phase_field": bad.field, "phase_id": bad.id,
+                    "phase_a": bad.a, "phase_b": bad.b, "phase_rel": bad.max_rel,
+                    "neighbours": neighbours_of(want, params, bad.index)
+                    if bad.index >= 0 else []}
+    return None
+
+
+def _free_run_bins(report, oracle, eng, params, box, grid, end, max_steps, rtol, bar):
+    """Two trajectories with bins; compare after every step (the oracle in chunks)."""
+    from jaxsph import driver
+
+    ids = np.asarray(oracle.id)
+    fields = tuple(f for f in COMPARED_FIELDS_BINS if f != "dt") + ("dt",)
+    per_step = sum(int(np.prod(np.shape(getattr(oracle, f)))) for f in fields)
+    chunk = int(np.clip(FREE_RUN_RECORD_VALUES // max(per_step, 1), 1, 64))
+    n_out = _n_out(oracle, end)
+    k = 0
+
+    def compare_chunk(_state, info):
+        nonlocal k
+        rec = info.records
+        for j in range(rec["t"].shape[0]):
+            k += 1
+            if eng.next_tick <= n_out:
+                eng.step()
+            ref = {f: rec[f][j] for f in fields}
+            ref["id"] = ids
+            diffs = compare_states(ref, eng.fields(), fields=COMPARED_FIELDS_BINS, box=box,
+                                   dim=params.dim)
+            bad = _worst_bins(diffs, rtol)
+            report.steps.append(StepRecord(k, float(rec["t"][j]), float(rec["step_dt"][j]),
+                                           diffs, bad is None))
+            if bar is not None:
+                bar.update(1)
+            if bad is not None and report.first_divergence is None:
+                report.first_divergence = {"step": k, **bad.as_dict()}
+
+    oracle, _ = driver.run(oracle, params, end, callback=compare_chunk, max_steps=max_steps,
+                           chunk_steps=chunk, record=fields, grid=grid)
+    if eng.tick < n_out and k < max_steps:
+        eng.drift_to(n_out)
+    report.final_l1_rho = _relative_l1(oracle.to_numpy()["rho"], eng.get("rho"))
+    finite = all(np.all(np.isfinite(eng.get(f))) for f in ("x", "v", "u", "rho"))
+    if not finite or not report.final_l1_rho <= FREE_RUN_L1:
+        report.failure = {"step": k, "field": "rho", "id": -1, "max_rel":
+                          report.final_l1_rho, "a": np.nan, "b": np.nan,
+                          "reason": f"final relative L1 distance of rho "
+                                    f"{report.final_l1_rho:.3e} > {FREE_RUN_L1:g}"
+                          if finite else "non-finite fields in the C engine"}

@@ -675,6 +675,28 @@ def _bins_step_phases(state, params, grid):
 
 
 _bins_failed_jit = sized_jit(_bins_step_phases, static_argnames=("grid",))
+_bins_phases_jit = sized_jit(bins.step_phases, static_argnames=("grid",))
+
+
+def bins_step_phases(state: State, params: Params, grid: cells.CellGrid | None = None):
+    """One step with bins at the next tick, with the state after each phase (host driver).
+
+    Returns
+    -------
+    phases : bins.BinPhases
+    info : bins.BinInfo
+    grid : cells.CellGrid
+        The capacities that worked (reallocated on an overflow).
+    """
+    box = {}
+
+    def call(g):
+        ph, diag, info, _ = _bins_phases_jit(state, params, g)
+        box.update(ph=ph, info=info)
+        return ph.timestep.replace(error=ph.timestep.error | diag.error), diag
+
+    _, _, grid = drive(call, state, params, grid)
+    return box["ph"], box["info"], grid
 
 
 def has_time_line(state: State) -> bool:

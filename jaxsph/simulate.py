@@ -339,6 +339,7 @@ class _CStepper:
         self.histogram = None
         self.prev_step_tick = None
         if restart:
+            self.prev_step_tick = self.engine.tick if self.bins else None
             return
         if self.bins:
             if t_end is None:
@@ -354,7 +355,7 @@ class _CStepper:
     def _n_out(self, t_stop):
         from jaxsph.oracle import timeline
 
-        tb, te = self.engine.timeline()
+        tb, te = self.engine.timeline
         return int(timeline.output_tick(min(t_stop, te), tb, te))
 
     def reached(self, t_stop):
@@ -362,16 +363,22 @@ class _CStepper:
             return self.t >= t_stop
         return self.engine.tick >= self._n_out(t_stop)
 
-    def _log_step(self):
+    def _log_step(self, size=None):
+        """Log the step just taken (``size``: a global step's size)."""
         from jaxsph.driver import StepLogRow
+        from jaxsph.oracle import timeline
 
         st = self.engine.stats()
         if self.bins:
-            row = StepLogRow(len(self.log) + 1, self.t, float(st["dt"]), int(st["bin_min"]),
+            tick = self.engine.tick
+            prev = self.prev_step_tick if self.prev_step_tick is not None else 0
+            tb, te = self.engine.timeline
+            dt = float(tick - prev) * float(timeline.time_base(tb, te))
+            self.prev_step_tick = tick
+            row = StepLogRow(len(self.log) + 1, self.t, dt, int(st["bin_min"]),
                              int(st["bin_max"]), int(st["nactive"]), int(st["nwoken"]))
         else:
-            row = StepLogRow(len(self.log) + 1, self.t, float(st["dt"]), 0, 0,
-                             self.engine.count, 0)
+            row = StepLogRow(len(self.log) + 1, self.t, float(size), 0, 0, self.engine.n, 0)
         self.log.append(row)
 
     def advance(self, t_stop, max_steps, dt):
@@ -394,7 +401,7 @@ class _CStepper:
             self.engine.step(size)
             if last:
                 self.engine.set_time(t_stop)
-            self._log_step()
+            self._log_step(size)
             n += 1
         return n
 

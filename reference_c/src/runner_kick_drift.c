@@ -90,13 +90,17 @@ static void runner_kick2_mapper(void *chunk, size_t count, void *extra) {
   }
 }
 
-/** @brief Mapper: predicted = full values. */
+/**
+ * @brief Mapper: full = predicted values. At initialisation and start-up the state's
+ * v and u (fields "v", "u": the predicted values, the initial conditions) are the ones
+ * that count (docs/timebins.md §6: v_full = v, u_full = u).
+ */
 static void runner_sync_mapper(void *chunk, size_t count, void *extra) {
   (void)extra;
   struct part *p = chunk;
   for (size_t i = 0; i < count; i++) {
-    for (int k = 0; k < 3; k++) p[i].v_pred[k] = p[i].v[k];
-    p[i].u_pred = p[i].u;
+    for (int k = 0; k < 3; k++) p[i].v[k] = p[i].v_pred[k];
+    p[i].u = p[i].u_pred;
   }
 }
 

@@ -29,7 +29,7 @@ void runner_do_reset_acceleration(struct refsph_engine *e);
 /** @brief kick2: the kick of kick1, then predicted = full, P, c, v_sig = max(v_sig, 2c). */
 void runner_do_kick2(struct refsph_engine *e, double dt);
 
-/** @brief Predicted v, u = v, u (the state as given is synchronised). */
+/** @brief Full v, u = the predicted (given) v, u: the state as given is synchronised. */
 void runner_do_sync_predicted(struct refsph_engine *e);
 
 /**
