@@ -114,7 +114,7 @@ if(REFSPH_BUILD_TESTS)
   # include the engine's private headers (src/), except naive_physics, the independent
   # transcription of the equations, which uses the public API only.
   set(REFSPH_TESTS test_threadpool test_queue test_scheduler test_iact test_cell
-      test_determinism test_badinput test_conservation naive_physics)
+      test_determinism test_badinput test_conservation naive_physics test_timebins)
   foreach(t IN LISTS REFSPH_TESTS)
     add_executable(${t} tests/${t}.c tests/test_util.c)
     target_compile_options(${t} PRIVATE ${REFSPH_C_FLAGS} ${REFSPH_OPT_FLAGS}

@@ -16,7 +16,8 @@ const char *const test_fields[] = {"x",       "v",          "m",       "h",     
                                    "rho",     "rho_dh",     "wcount",  "wcount_dh",
                                    "div_v",   "rot_v",      "pressure", "soundspeed",
                                    "f_gradh", "balsara",    "a_hydro", "u_dt",
-                                   "h_dt",    "v_sig",      NULL};
+                                   "h_dt",    "v_sig",      "v_full",  "u_full",
+                                   "time_bin", NULL};
 
 double test_rand(uint64_t *state) {
   uint64_t x = *state;
