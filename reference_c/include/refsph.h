@@ -46,7 +46,7 @@ enum refsph_kernel {
   REFSPH_KERNEL_WENDLAND_C2 = 1,
 };
 
-/** Integrators (equations.md "Time bins"). */
+/** Integrators (docs/timebins.md). */
 enum refsph_integrator {
   REFSPH_INTEGRATOR_GLOBAL = 0, /*!< one global KDK step, the smallest in the box */
   REFSPH_INTEGRATOR_BINS = 1,   /*!< individual power-of-two steps on an integer time line */

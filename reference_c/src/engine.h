@@ -92,7 +92,7 @@ int engine_hydro(struct refsph_engine *e, bool with_force);
 int engine_force(struct refsph_engine *e);
 
 /* Individual time steps (engine_timebins.c). */
-/** @brief Bins start-up at tick 0 (equations.md "Time bins" §6). */
+/** @brief Bins start-up at tick 0 (docs/timebins.md §6). */
 int engine_bins_startup(struct refsph_engine *e);
 /** @brief One bins step at the next tick (phases drift .. timestep). */
 int engine_bins_step(struct refsph_engine *e);

@@ -1,6 +1,6 @@
 /**
  * @file engine_timebins.c
- * @brief Individual time steps (integrator = bins; equations.md "Time bins"): the
+ * @brief Individual time steps (integrator = bins; docs/timebins.md): the
  * integer time line, the start-up, one step at the next tick and its phases (drift,
  * density, force, kick2, timestep), and the time-line API of refsph.h.
  *

@@ -45,7 +45,7 @@ double runner_do_timestep(struct refsph_engine *e);
 void runner_do_mark_cells(struct refsph_engine *e);
 
 /**
- * @brief Bins drift of every particle over @p dt (equations.md "Time bins" §4.1):
+ * @brief Bins drift of every particle over @p dt (docs/timebins.md §4.1):
  * x += v_full dt, v += a dt, u = max(u + du/dt dt, 0), h and ρ by exp(±w), h clamped, P, c.
  */
 void runner_do_drift_bins(struct refsph_engine *e, double dt);

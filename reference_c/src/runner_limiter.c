@@ -1,6 +1,6 @@
 /**
  * @file runner_limiter.c
- * @brief The time-step limiter (equations.md "Time bins" §5) as a gather task per task
+ * @brief The time-step limiter (docs/timebins.md §5) as a gather task per task
  * cell: each particle j of the cell looks at the active particles i of its neighbour
  * cells and keeps the smallest new bin b_i with r_ij < γ_K h_i and b_j > b_i + 2.
  *

@@ -1,6 +1,6 @@
 /**
  * @file runner_timebins.c
- * @brief The particle loops of individual time steps (equations.md "Time bins"), as
+ * @brief The particle loops of individual time steps (docs/timebins.md), as
  * threadpool mappers: the cells' active counts, the drift of every particle, kick2 of
  * the active ones, their new bins, the limiter's wake-ups with kick1, and the next tick.
  *

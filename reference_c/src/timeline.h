@@ -1,7 +1,7 @@
 /**
  * @file timeline.h
- * @brief The integer time line of individual time steps (docs/equations.md "Time
- * bins"; SWIFT's timeline.h): ticks are exact 64-bit integers, a run covers
+ * @brief The integer time line of individual time steps (docs/timebins.md §1;
+ * SWIFT's timeline.h): ticks are exact 64-bit integers, a run covers
  * TIMELINE_MAX_TICKS of them, and a particle in bin b >= 1 takes steps of
  * bin_step(b) = 2^(b+1) ticks, aligned on multiples of its step. Bin 0 means "no
  * step yet" (start-up only).
