@@ -172,7 +172,7 @@ def jaxsph_results(files, tmp_path_factory):
 
     def one(name):
         return name, jaxsph_cli("run", "--ics", files[name], "--steps", 1, "--quiet", "-o",
-                                d / name)
+                                d / name, "--set", "integrator=global")
 
     with ThreadPoolExecutor(max_workers=3) as pool:
         return dict(pool.map(one, names))
@@ -200,7 +200,9 @@ def test_python_reader_raises_icerror(name, files):
 @needs_refsph
 @pytest.mark.parametrize("name", list(FILES))
 def test_refsph_refuses_hostile_file(name, files, tmp_path):
-    proc = refsph_cli("--ics", files[name], "--steps", 1, "--quiet", "--out", tmp_path / "o")
+    # --steps alone is a global-step run (a time-bin run needs --t-end for its time line).
+    proc = refsph_cli("--ics", files[name], "--steps", 1, "--quiet", "--out", tmp_path / "o",
+                      "--set", "integrator=global")
     if name in C_ACCEPTS:
         assert proc.returncode == 0, proc.stderr
         return
@@ -221,7 +223,7 @@ def small_huge_box(files, tmp_path_factory):
 
 def test_box_1e308_runs_on_the_oracle(small_huge_box, tmp_path):
     proc = jaxsph_cli("run", "--ics", small_huge_box, "--steps", 1, "--quiet", "-o",
-                      tmp_path / "o")
+                      tmp_path / "o", "--set", "integrator=global")
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
 
@@ -229,7 +231,7 @@ def test_box_1e308_runs_on_the_oracle(small_huge_box, tmp_path):
 @needs_refsph
 def test_box_1e308_runs_on_the_c_engine(files, tmp_path):
     proc = refsph_cli("--ics", files["box_1e308"], "--steps", 1, "--quiet", "--out",
-                      tmp_path / "o")
+                      tmp_path / "o", "--set", "integrator=global")
     assert proc.returncode == 0, proc.stderr
 
 
@@ -292,7 +294,7 @@ def test_bad_flag_exits_2_naming_it(name, flag_results):
 def test_refsph_bad_flag_exits_2(argv, words, files, tmp_path):
     base = ("--ics", files["base"], "--out", tmp_path / "o", "--quiet")
     if "--t-end" not in argv:
-        base += ("--steps", 1)
+        base += ("--steps", 1, "--set", "integrator=global")
     assert_bad_input(refsph_cli(*base, *argv), *words)
 
 
@@ -410,7 +412,7 @@ def test_two_concurrent_runs_second_refuses(tmp_path):
 @needs_refsph
 def test_refsph_output_directory(files, tmp_path):
     out = tmp_path / "o"
-    args = ("--ics", files["base"], "--quiet", "--out", out)
+    args = ("--ics", files["base"], "--quiet", "--out", out, "--set", "integrator=global")
     proc = refsph_cli(*args, "--steps", 3, "--snapshots", 4)
     assert proc.returncode == 0, proc.stderr
     with h5py.File(out / "manifest.hdf5") as f:
@@ -455,7 +457,7 @@ def test_parameter_rules_same_words_both_sides(setting, files, tmp_path):
     with pytest.raises(InputError) as exc:
         Params(**{name: float(value) if name != "max_h_iterations" else int(value)}).check()
     proc = refsph_cli("--ics", files["base"], "--steps", 1, "--quiet", "--out", tmp_path / "o",
-                      "--set", setting)
+                      "--set", "integrator=global", "--set", setting)
     assert_bad_input(proc)
     assert proc.stderr.strip() == f"refsph: {exc.value}"
 
@@ -469,5 +471,6 @@ def test_refsph_survives_libhdf5_heap_corruption(tmp_path):
     initial conditions in a child process, so it exits 2 with one line.
     """
     src = Path(__file__).resolve().parent / "data" / "libhdf5_heap_corruption.hdf5"
-    proc = refsph_cli("--ics", src, "--steps", 1, "--quiet", "--out", tmp_path / "o")
+    proc = refsph_cli("--ics", src, "--steps", 1, "--quiet", "--out", tmp_path / "o",
+                      "--set", "integrator=global")
     assert_bad_input(proc, "refsph:")

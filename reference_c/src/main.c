@@ -906,23 +906,31 @@ static int set_given(const struct options *o, const char *name) {
 }
 
 /**
- * @brief Settle the integrator, the end time and the output series of the run (a
- * restart file continues its own, formats.md §2 "Restart files"), before anything is
- * computed. @return 0, or -1 with @p msg set (bad usage)
+ * @brief A restart file's integrator (formats.md §2 "Restart files"): another one given
+ * with --set is bad usage. @return 0, or -1 with @p msg set
  */
-static int plan_run(struct options *o, const struct io_ics *ics, struct refsph_params *p,
+static int restart_integrator(const struct options *o, const struct io_ics *ics,
+                              struct refsph_params *p, char *msg) {
+  if (!ics->restart) return 0;
+  if (set_given(o, "integrator") && p->integrator != ics->integrator)
+    return snprintf(msg, MSG_LEN, "%.700s is a restart file of a run with integrator = %s: "
+                    "it continues with it (drop --set integrator)", o->ics,
+                    integrator_names[ics->integrator]), -1;
+  p->integrator = ics->integrator;
+  return 0;
+}
+
+/**
+ * @brief Settle the end time and the output series of the run (a restart file
+ * continues its own, formats.md §2 "Restart files"), before anything is computed (and
+ * after the parameters were checked). @return 0, or -1 with @p msg set (bad usage)
+ */
+static int plan_run(struct options *o, const struct io_ics *ics, const struct refsph_params *p,
                     double t_start, struct run *r, char *msg) {
   const int line = ics->restart && isfinite(ics->time_begin);
-  if (ics->restart) {
-    if (set_given(o, "integrator") && p->integrator != ics->integrator)
-      return snprintf(msg, MSG_LEN, "%.700s is a restart file of a run with integrator = %s: "
-                      "it continues with it (drop --set integrator)", o->ics,
-                      integrator_names[ics->integrator]), -1;
-    p->integrator = ics->integrator;
-    if (line && !o->has_t_end) {
-      o->has_t_end = 1;
-      o->t_end = ics->time_end;
-    }
+  if (line && !o->has_t_end) {
+    o->has_t_end = 1;
+    o->t_end = ics->time_end;
   }
   const int bins = p->integrator == REFSPH_INTEGRATOR_BINS;
   if (bins && o->dt > 0)
@@ -1019,17 +1027,22 @@ int main(int argc, char **argv) {
     strcat(command, k == 0 ? "refsph" : argv[k]);
   }
   r.command = command;
-  if (plan_run(&opt, &ics, &params, t_start, &r, msg)) {
+  if (restart_integrator(&opt, &ics, &params, msg)) {
     code = fail(EXIT_USAGE, msg);
     goto done;
   }
   r.params = params;
-  /* A restart file's v is the predicted velocity (PredictedVelocities). */
+  /* The parameters are checked first (by the engine); a restart file's v is the
+   * predicted velocity (PredictedVelocities). */
   status = refsph_engine_create(&params, ics.n, ics.id, ics.x,
                                 ics.restart ? ics.field[IO_FIELD_V] : ics.v, ics.m, ics.h,
                                 ics.u, &r.e, msg, sizeof msg);
   if (status != REFSPH_OK) {
     code = fail(exit_code(status, 1), msg);
+    goto done;
+  }
+  if (plan_run(&opt, &ics, &params, t_start, &r, msg)) {
+    code = fail(EXIT_USAGE, msg);
     goto done;
   }
   if (ics.restart)
