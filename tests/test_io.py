@@ -108,6 +108,39 @@ def test_table_matches_c_engine():
         np.testing.assert_allclose(c_rows[ds][1], exps, atol=1e-6, err_msg=ds)
 
 
+@pytest.mark.parametrize("integrator", ["bins", "global"])
+def test_refsph_snapshot_reads_as_restart_state(tmp_path, integrator):
+    """A refsph snapshot off the step ticks reads back as the whole state, and the two
+    languages' Velocities functions (timebins.md §7) agree bit for bit on it."""
+    exe = find_refsph()
+    if exe is None:
+        pytest.skip("refsph not built: set JAXSPH_REFSPH_BIN or install the package with HDF5")
+    state, params, _ = cases.build_ics("sod_1d")
+    io.write_ics(tmp_path / "ics.hdf5", state, params.box, params.dim)
+    proc = subprocess.run([exe, "--ics", str(tmp_path / "ics.hdf5"), "--t-end", "0.03",
+                           "--snapshots", "4", "--out", str(tmp_path / "o"), "--quiet", "--set",
+                           f"integrator={integrator}"], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    path = tmp_path / "o" / "snapshot_0001.hdf5"
+    assert io.is_restart_file(path)
+    back, meta = io.read_snapshot(path)
+    assert meta["restart"] and meta["integrator"] == integrator and meta["absent"] == ()
+    with h5py.File(path) as f:
+        gas = f["PartType0"]
+        np.testing.assert_array_equal(np.asarray(back.v), gas["PredictedVelocities"][()])
+        np.testing.assert_array_equal(np.asarray(back.time_bin), gas["TimeBins"][()])
+        assert int(back.tick) == int(f["Header"].attrs["IntegerTime"][0])
+        assert float(back.time_begin) == 0.0 and float(back.time_end) == 0.03
+        arrs = {k: np.asarray(getattr(back, k)) for k in
+                ("v", "v_full", "a_hydro", "time_bin", "tick", "time_begin", "time_end")}
+        np.testing.assert_array_equal(io.snapshot_velocities(arrs, integrator),
+                                      gas["Velocities"][()])
+    if integrator == "bins":
+        assert int(back.tick) % 2**20 != 0 and np.all(np.asarray(back.time_bin) > 0)
+        assert not np.array_equal(np.asarray(back.v_full), np.asarray(back.v))
+
+
 def test_list_fields_lines():
     lines = io.list_fields()
     assert len(lines) == len(io.HDF5_FIELDS)
