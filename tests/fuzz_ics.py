@@ -145,7 +145,8 @@ _ATTR_VALUES = ("abc", b"\xff\xfe", "", None, "<quad>", True, False, 1 + 2j, np.
                 np.array(["x"] * 6).astype("S1"), h5py.Empty("f8"), np.float16(0.5),
                 np.array([2**32] * 6, dtype=np.int64), np.array([-1] * 6))
 _HEADER_ATTRS = ("Time", "BoxSize", "NumPart_Total", "NumPart_Total_HighWord", "Dimension",
-                 "Flag_Entropy_ICs", "NumFilesPerSnapshot", "Code", "TimeStep", "ErrorCode")
+                 "Flag_Entropy_ICs", "NumFilesPerSnapshot", "Code", "TimeStep", "ErrorCode",
+                 "Integrator", "IntegerTime", "TimeLineBegin", "TimeLineEnd")
 _UNIT_ATTRS = ("Unit mass in cgs (U_M)", "Unit length in cgs (U_L)", "Unit time in cgs (U_t)")
 _DATASETS = ("Coordinates", "Velocities", "Masses", "SmoothingLength", "InternalEnergy",
              "ParticleIDs")

@@ -658,6 +658,8 @@ static int read_restart_header(const struct io_ctx *c, hid_t file, struct io_ics
   else if (strcmp(integrator, "global") == 0)
     ics->integrator = REFSPH_INTEGRATOR_GLOBAL;
   else {
+    for (char *q = integrator; *q != '\0'; q++)
+      if ((unsigned char)*q < 0x20 || (unsigned char)*q > 0x7e) *q = '?'; /* one printable line */
     rc = io_fail(c, REFSPH_EINVAL, 0, "Integrator of /Header is '%.40s', must be bins or global",
                  integrator);
     goto done;
