@@ -71,6 +71,7 @@ static void runner_doself_density_leaf(struct runner *r, const struct cell *cell
     struct part_density acc = c->dacc[a];
     iact_density_self(k, c->m[a], &acc);
     for (int b = a + 1; b < c->n; b++) {
+      if (!c->active[a] && !c->active[b]) continue; /* neither takes its sums */
       const double dx[3] = {cell_wrap(c->x[a] - c->x[b], g->box[0], g->half[0]),
                             cell_wrap(c->y[a] - c->y[b], g->box[1], g->half[1]),
                             cell_wrap(c->z[a] - c->z[b], g->box[2], g->half[2])};
@@ -102,7 +103,9 @@ static void runner_dopair_density_leaf(struct runner *r, const struct cell *ci,
   for (int i = 0; i < a->n; i++) {
     struct part_density acc = a->dacc[i];
     const double xi = a->x[i], yi = a->y[i], zi = a->z[i];
+    const int ai = a->active[i];
     for (int j = 0; j < b->n; j++) {
+      if (!ai && !b->active[j]) continue; /* neither takes its sums */
       const double dx[3] = {cell_wrap(xi - b->x[j], g->box[0], g->half[0]),
                             cell_wrap(yi - b->y[j], g->box[1], g->half[1]),
                             cell_wrap(zi - b->z[j], g->box[2], g->half[2])};

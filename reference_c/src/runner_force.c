@@ -69,6 +69,7 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
 static inline void runner_force_pair(const struct kernel *k, const struct cell_geom *g,
                                      struct cache *a, int i, struct cache *b, int j,
                                      struct force_acc *ai) {
+  if (!a->active[i] && !b->active[j]) return; /* neither takes its sums */
   const double dx[3] = {cell_wrap(a->x[i] - b->x[j], g->box[0], g->half[0]),
                         cell_wrap(a->y[i] - b->y[j], g->box[1], g->half[1]),
                         cell_wrap(a->z[i] - b->z[j], g->box[2], g->half[2])};

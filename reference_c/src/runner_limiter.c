@@ -32,11 +32,14 @@ static void runner_limiter_rec(struct runner *r, const struct cell *tc, int cb) 
   }
   /* The leaf's active particles: positions, H², new bins. */
   struct cache *c = &r->cj;
-  int n = 0;
+  int n = 0, bin_min = TIMELINE_NO_BIN;
+  double H_max = 0.0;
   for (int i = 0; i < b->count; i++) {
     const struct part *p = &e->s.parts[b->offset + (size_t)i];
     if (!engine_part_active(e, p)) continue;
     const double H = gamma * p->h;
+    if (H > H_max) H_max = H;
+    if (p->time_bin < bin_min) bin_min = p->time_bin;
     c->idx[n] = (int)b->offset + i;
     c->x[n] = p->x[0];
     c->y[n] = p->x[1];
@@ -48,6 +51,10 @@ static void runner_limiter_rec(struct runner *r, const struct cell *tc, int cb) 
   for (int l = 0; l < tc->count; l++) {
     const int pj_index = (int)tc->offset + l;
     struct part *pj = &e->s.parts[pj_index];
+    /* Only a j more than 2 bins above some active i of the leaf, and within its reach. */
+    if (pj->time_bin <= bin_min + RUNNER_LIMITER_MAX_DELTA_BIN ||
+        !cell_within(cell_point_dist2(g, b, pj->x), H_max + b->dx_max))
+      continue;
     int wake = pj->wakeup;
     for (int i = 0; i < n; i++) {
       if (pj->time_bin <= c->bin[i] + RUNNER_LIMITER_MAX_DELTA_BIN || c->bin[i] >= wake ||
