@@ -37,7 +37,8 @@ SEDOV_XI0 = {1: 1.1837039890326, 2: 1.1537870875108, 3: 1.1516664179315}
 
 #: Parameters of `Params` a case may override (dim and box are fixed by the lattice).
 PARAM_OVERRIDES = ("kernel", "eta", "h_tolerance", "max_h_iterations", "h_min", "h_max",
-                   "gamma", "alpha", "cfl", "max_volume_change", "dt_max")
+                   "gamma", "alpha", "cfl", "max_volume_change", "dt_max", "dt_min",
+                   "integrator", "limiter")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -11,6 +11,8 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
+
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
 
 
@@ -55,6 +57,8 @@ def _load_input(args):
     if getattr(args, "ics", None):
         if args.case:
             raise UsageError("give a CASE or --ics FILE, not both")
+        if io.is_restart_file(args.ics):
+            return _load_restart(args, overrides)
         state, meta = io.read_ics(args.ics)
         fields = {f.name for f in Params.__dataclass_fields__.values()}
         unknown = sorted(set(overrides) - fields)
@@ -68,6 +72,31 @@ def _load_input(args):
     state, params, info = cases.build_ics(args.case, size=getattr(args, "size", "ci"),
                                           units=getattr(args, "units", None), **overrides)
     return state, params, info, {"units": getattr(info, "units", None)}
+
+
+def _load_restart(args, overrides):
+    """A restart file (``formats.md`` §2 "Restart files"): the whole state and its run
+    parameters; ``--set`` may change what does not change the run's integrator."""
+    from jaxsph import io
+
+    state, meta = io.read_snapshot(args.ics)
+    params = meta["params"]
+    integrator = meta.get("integrator") or params.integrator
+    if overrides.get("integrator", integrator) != integrator:
+        raise UsageError(f"--set integrator={overrides['integrator']}: {args.ics} is a "
+                         f"restart file of a run with integrator = {integrator}; a restart "
+                         "keeps its integrator")
+    fields = {f.name for f in type(params).__dataclass_fields__.values()}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise UsageError(f"unknown parameter(s) for --set: {', '.join(unknown)}")
+    params = params.replace(integrator=integrator, **overrides).check()
+    if integrator == "bins" and not (np.isfinite(float(state.time_begin)) and
+                                     np.isfinite(float(state.time_end))):
+        raise UsageError(f"{args.ics}: a time-bin restart file without a time line "
+                         "(TimeLineBegin, TimeLineEnd)")
+    meta = dict(meta, restart=True)
+    return state, params, None, meta
 
 
 def cmd_cases(args) -> int:
@@ -100,6 +129,8 @@ def cmd_run(args) -> int:
     checks.check_run_options(t_end=args.t_end, steps=args.steps, dt=args.dt,
                              snapshots=args.snapshots, threads=args.threads)
     state, params, info, meta = _load_input(args)
+    if meta.get("restart") and args.steps is None and args.t_end is None:
+        args.t_end = float(state.time_end)      # a restart runs to its time line's end
     if args.steps is None and args.t_end is None:
         if info is None:
             raise UsageError("an IC file needs --t-end T or --steps K")

@@ -222,6 +222,23 @@ class OutputDir:
             self.held = False
 
 
+def _restart_marks(stepper, t_end, snapshots):
+    """The rest of the first run's output series, for a run restarted from a file.
+
+    The first run's outputs were at ``snapshots`` evenly spaced times over its time
+    line ``[time_begin, time_end]`` (``formats.md`` "Restart files"); the restart
+    writes those not yet passed (the first of them is the restart state itself),
+    numbered as the first run numbered them. Returns (marks, index of the first).
+    """
+    s = stepper.fields()
+    tb, te = float(s["time_begin"]), float(s["time_end"])
+    if not (np.isfinite(tb) and np.isfinite(te)) or t_end != te:
+        return _output_marks(stepper.t, t_end, None, snapshots), 0
+    series = _output_marks(tb, te, None, snapshots)
+    keep = [j for j, m in enumerate(series) if not stepper.passed(m)]
+    return [series[j] for j in keep], (keep[0] if keep else len(series))
+
+
 def _output_marks(t0, t_end, steps, snapshots):
     """Return the snapshot times (or step numbers): evenly spaced, first and last included."""
     if snapshots <= 0:
@@ -268,6 +285,17 @@ def _activity(stepper) -> str:
     return text
 
 
+def _passed(stepper, t_out) -> bool:
+    """An output at ``t_out`` lies strictly before the stepper's state (its tick, with bins)."""
+    if not stepper.params.integrator == "bins":
+        return t_out < stepper.t
+    from jaxsph.oracle import timeline
+
+    s = stepper.fields()
+    n_out = int(timeline.output_tick(t_out, float(s["time_begin"]), float(s["time_end"])))
+    return n_out < int(s["tick"])
+
+
 class _JaxStepper:
     """The oracle behind the common stepping interface.
 
@@ -290,6 +318,11 @@ class _JaxStepper:
             self.state, self.grid = driver.start_bins(state, params, t_end)
         else:
             self.state = driver.initialise(state, params)
+            if t_end is not None:   # recorded in the snapshots: a restart's output series
+                import jax.numpy as jnp
+
+                self.state = self.state.replace(time_begin=self.state.t,
+                                                time_end=jnp.asarray(t_end, jnp.float64))
 
     @property
     def t(self):
@@ -303,6 +336,10 @@ class _JaxStepper:
 
         s = self.state
         return int(s.tick) >= int(timeline.output_tick(t_stop, s.time_begin, s.time_end))
+
+    def passed(self, t_out):
+        """Whether an output at ``t_out`` lies strictly before the current state."""
+        return _passed(self, t_out)
 
     def advance(self, t_stop, max_steps, dt):
         """Step until t_stop (or max_steps); return the number of steps taken."""
@@ -321,6 +358,11 @@ class _JaxStepper:
 
     def final_state(self):
         return self.state
+
+    def after_output(self):
+        """Measure the capacities afresh from the state just written, as a run restarted
+        from that snapshot does: the same cells, so sums in the same order (bit for bit)."""
+        self.grid = None
 
     def close(self):
         pass
@@ -341,10 +383,10 @@ class _CStepper:
         if restart:
             self.prev_step_tick = self.engine.tick if self.bins else None
             return
-        if self.bins:
-            if t_end is None:
-                raise InputError("time bins need an end time (--t-end; it fixes the time "
-                                 "line), or --set integrator=global", field="t_end")
+        if self.bins and t_end is None:
+            raise InputError("time bins need an end time (--t-end; it fixes the time "
+                             "line), or --set integrator=global", field="t_end")
+        if t_end is not None:   # with global steps only recorded (a restart's output series)
             self.engine.set_timeline(float(state.t), float(t_end), 0)
         self.engine.initialise()
 
@@ -362,6 +404,10 @@ class _CStepper:
         if not self.bins:
             return self.t >= t_stop
         return self.engine.tick >= self._n_out(t_stop)
+
+    def passed(self, t_out):
+        """Whether an output at ``t_out`` lies strictly before the current state."""
+        return _passed(self, t_out)
 
     def _log_step(self, size=None):
         """Log the step just taken (``size``: a global step's size)."""
@@ -410,6 +456,11 @@ class _CStepper:
 
     def final_state(self):
         return self.engine.state()
+
+    def after_output(self):
+        """Rebuild the cells at the next step, as a run restarted from the snapshot just
+        written does (setting positions marks the cells out of date)."""
+        self.engine.set("x", self.engine.get("x"))
 
     def close(self):
         self.engine.close()
@@ -532,12 +583,15 @@ def _run(state, params, out, *, engine, t_end, steps, dt, threads, mode, snapsho
     step_log = StepLog(log) if log is not None else None
     code = "jaxsph" if engine == "jax" else "refsph"
     t0 = stepper.t
+    first_index = 0
     if t_end is not None and not t_end >= t0:
         stepper.close()
         raise InputError(f"t_end is {checks.fmt(t_end)}, before the start time "
                          f"{checks.fmt(t0)}", field="t_end")
     start = diagnostics.totals(stepper.fields())
     marks = _output_marks(t0, t_end, steps, snapshots)
+    if restart and steps is None:
+        marks, first_index = _restart_marks(stepper, t_end, snapshots)
     written = []
     manifest = dict(
         command=command if command is not None else " ".join([os.path.basename(sys.argv[0])]
@@ -551,8 +605,10 @@ def _run(state, params, out, *, engine, t_end, steps, dt, threads, mode, snapsho
         out.write_manifest(manifest)
 
     def write(index):
+        index += first_index
         path = io.snapshot_path(out.dir, index)
         io.write_snapshot(path, stepper.final_state(), params, units=units, code=code)
+        stepper.after_output()
         written.append(path)
         manifest["files"].append(dict(name=os.path.basename(path), t=stepper.t))
 

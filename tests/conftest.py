@@ -27,6 +27,7 @@ if _CACHE:
     jax.config.update("jax_compilation_cache_dir", _CACHE)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
@@ -99,6 +100,24 @@ def random_state(dim: int, n_part: int, kernel: str = "cubic_spline", seed: int 
     state = State.from_arrays(x=x, v=v, m=rng.uniform(0.5, 1.5, n_part) * vol / n_part, h=h,
                               u=rng.uniform(0.5, 1.5, n_part))
     return state, Params(dim=dim, kernel=kernel, box=tuple(float(b) for b in box))
+
+
+def hot_state(dim: int, seed: int = 3):
+    """A random state with a hot spot (8 particles 400x hotter), not initialised.
+
+    With time bins its start-up populates 4 or more bins in every dimension, and the
+    limiter wakes the hot spot's cold neighbours (tests/test_timebins.py,
+    tests/test_crosscheck.py). Returns (state, params).
+    """
+    state, params = random_state(dim, {1: 120, 2: 256, 3: 512}[dim], seed=seed, h_spread=2.0,
+                                 v_scale=0.05)
+    u = np.asarray(state.u).copy()
+    u[:8] *= 400.0
+    return state.replace(u=jnp.asarray(u), u_full=jnp.asarray(u)), params
+
+
+#: The time line of the `hot_state` runs.
+HOT_STATE_T_END = 0.05
 
 
 #: Particles per canonical random state, by dimension (shared to share compiles).

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import HOT_STATE_T_END, hot_state
 
 from jaxsph import cases, crosscheck, engine_c, io
 from jaxsph.compare import RTOL_LOCKSTEP
@@ -57,6 +58,65 @@ def test_lockstep_3d_ci_cases_short():
         worst, field = max((d.max_rel, name) for r in rep.steps for name, d in r.diffs.items())
         print(f"{case}: worst difference over {LOCKSTEP_STEPS} steps {worst:.2e} ({field})")
         assert worst <= ROUNDOFF, f"{case}: {field} differs by {worst:.3g}, above {ROUNDOFF:.0e}"
+
+
+# --------------------------------------------------------------------------- time bins
+#: Lockstep steps of the mixed-bin states (the hot spot's bins 4+ apart, limiter waking).
+BINS_STEPS = 8
+
+
+@pytest.mark.parametrize("mode", ["symmetric", "deterministic"])
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_lockstep_mixed_bins(dim, mode):
+    """Lockstep with >= 4 bins populated: bins equal, every field within 1e-10 (round-off)."""
+    state, params = hot_state(dim)
+    rep = crosscheck.run(state, params, steps=BINS_STEPS, mode=mode, threads=2,
+                         time_end=HOT_STATE_T_END, progress=False)
+    assert rep.passed, rep.summary()
+    assert len(rep.steps) == BINS_STEPS + 1            # the start-up, then the steps
+    for r in rep.steps:
+        assert r.diffs["time_bin"].max_rel == 0.0
+    worst, field = max((d.max_rel, name) for r in rep.steps for name, d in r.diffs.items())
+    print(f"dim {dim} {mode}: worst {worst:.2e} ({field})")
+    assert worst <= ROUNDOFF, f"{field} differs by {worst:.3g}"
+
+
+def test_mixed_bins_states_are_mixed():
+    """The states of the lockstep above populate >= 4 bins and have inactive particles."""
+    from jaxsph import driver
+    from jaxsph.oracle import timeline
+
+    for dim in (1, 2, 3):
+        state, params = hot_state(dim)
+        started, grid = driver.start_bins(state, params, HOT_STATE_T_END)
+        assert np.unique(np.asarray(started.time_bin)).size >= 4
+        nxt = timeline.next_tick(started.tick, started.time_bin)
+        assert not np.all(np.asarray(timeline.is_active(started.time_bin, nxt)))
+
+
+@pytest.mark.parametrize("case", ["sod_1d", "sod_2d", "sedov_1d", "sedov_2d",
+                                  pytest.param("sod_3d", marks=pytest.mark.slow),
+                                  pytest.param("sedov_3d", marks=pytest.mark.slow)])
+def test_lockstep_case_bins(case):
+    state, params, info = cases.build_ics(case)
+    assert params.integrator == "bins"
+    rep = crosscheck.run(state, params, steps=LOCKSTEP_STEPS, time_end=info.t_end,
+                         progress=False)
+    assert rep.passed, rep.summary()
+    worst, field = max((d.max_rel, name) for r in rep.steps for name, d in r.diffs.items())
+    assert worst <= ROUNDOFF, f"{case}: {field} differs by {worst:.3g}"
+
+
+@pytest.mark.parametrize("case", ["sod_1d", "sedov_1d", "sod_2d",
+                                  pytest.param("sedov_2d", marks=pytest.mark.slow)])
+def test_free_run_to_end_bins(case):
+    """Two independent runs with bins to the case's end: every step within 1e-8."""
+    state, params, info = cases.build_ics(case)
+    rep = crosscheck.run(state, params, steps=None, lockstep=False, t_end=info.t_end,
+                         progress=False)
+    assert rep.passed, rep.summary()
+    assert rep.first_divergence is None, rep.summary()
+    assert rep.steps[-1].t == info.t_end
 
 
 def _random_ics(tmp_path, n=8, seed=3):
@@ -134,6 +194,16 @@ MUTATIONS = [
 ]
 
 
+#: Time-bin bugs, caught by the cross-check with bins (name, file, original, mutated,
+#: phase, fields): the h of an inactive particle not drifted.
+MUTATIONS_BINS = [
+    ("inactive_not_drifted", "src/runner_timebins.c",
+     "    p[i].h *= exp(w);\n",
+     "    if (timeline_active(p[i].time_bin, ctx->e->tick)) p[i].h *= exp(w);\n",
+     "drift", {"h"}),
+]
+
+
 def _build_mutant(tmp_path, name, relpath, old, new):
     src = tmp_path / "reference_c"
     shutil.copytree(REPO / "reference_c", src, ignore=shutil.ignore_patterns("build*"))
@@ -170,3 +240,24 @@ def test_deliberate_bug_is_caught(tmp_path, name, relpath, old, new, phase, fiel
     assert fail["phase_field"] in fields, (name, fail)
     assert "FAILED at step" in r.stdout and f"first differing phase: {phase}" in r.stdout
     assert fail["neighbours"], "the report names the particle's neighbours"
+
+
+@pytest.mark.xdist_group("mutants")
+@pytest.mark.parametrize("name, relpath, old, new, phase, fields",
+                         [pytest.param(*m, id=m[0]) for m in MUTATIONS_BINS])
+def test_deliberate_time_bin_bug_is_caught(tmp_path, name, relpath, old, new, phase, fields):
+    lib = _build_mutant(tmp_path, name, relpath, old, new)
+    env = dict(os.environ, JAXSPH_REFSPH_LIB=str(lib),
+               JAXSPH_REFSPH_BUILD_ID=engine_c.source_build_id(tmp_path / "reference_c"))
+    # The hot-spot state: random velocities and h rates, inactive particles from step 1.
+    state, params = hot_state(2)
+    ics = tmp_path / "hot.hdf5"
+    io.write_ics(ics, state, box=params.box, dim=2)
+    report = tmp_path / "report.json"
+    r = _cli(["crosscheck", "--ics", str(ics), "--steps", "4", "--t-end",
+              str(HOT_STATE_T_END), "--quiet", "--report", str(report)], env=env)
+    assert r.returncode == 1, f"{name} was not caught:\n{r.stdout}\n{r.stderr}"
+    fail = json.loads(report.read_text())["failure"]
+    assert fail["phase"] == phase, (name, fail)
+    assert fail["phase_field"] in fields, (name, fail)
+    assert f"first differing phase: {phase}" in r.stdout

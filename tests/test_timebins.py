@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import DIM, lattice_state, random_state
+from conftest import DIM, HOT_STATE_T_END, hot_state, lattice_state
 
 from jaxsph import driver
 from jaxsph.oracle import bins, kernels, timeline
@@ -85,18 +85,14 @@ def test_bin_rule_neighbours_doubling_and_alignment():
 
 
 @functools.lru_cache(maxsize=None)
-def _hot_state(dim: int, seed: int = 3):
-    """A random state with a hot spot (8 particles 400x hotter): bins spread over >= 4."""
-    state, params = random_state(dim, {1: 120, 2: 256, 3: 512}[dim], seed=seed, h_spread=2.0,
-                                 v_scale=0.05)
-    u = np.asarray(state.u).copy()
-    u[:8] *= 400.0
-    state = state.replace(u=jnp.asarray(u))
+def _hot_state(dim: int):
+    """`conftest.hot_state` and its capacities: bins spread over >= 4 at the start-up."""
+    state, params = hot_state(dim)
     grid = driver.allocate(state, params, search_margin=1.8)
     return state, params, grid
 
 
-def _started(dim, limiter=1, t_end=0.05):
+def _started(dim, limiter=1, t_end=HOT_STATE_T_END):
     state, params, grid = _hot_state(dim)
     params = params.replace(limiter=limiter)
     started, grid = driver.start_bins(state, params, t_end, grid)
