@@ -45,6 +45,26 @@ void runner_doself_recurse(struct runner *r, int c, const struct runner_leaf_loo
   }
 }
 
+void runner_box_of(const struct refsph_engine *e, const int *list, int n, struct cell *box) {
+  memset(box, 0, sizeof *box);
+  if (n == 0) return;
+  double lo[3], hi[3], h_max = 0.0;
+  for (int a = 0; a < 3; a++) lo[a] = hi[a] = e->s.parts[list[0]].x[a];
+  for (int l = 0; l < n; l++) {
+    const struct part *p = &e->s.parts[list[l]];
+    for (int a = 0; a < 3; a++) {
+      lo[a] = fmin(lo[a], p->x[a]);
+      hi[a] = fmax(hi[a], p->x[a]);
+    }
+    h_max = fmax(h_max, p->h);
+  }
+  for (int a = 0; a < 3; a++) {
+    box->loc[a] = lo[a];
+    box->width[a] = hi[a] - lo[a];
+  }
+  box->h_max = h_max;
+}
+
 /** @brief Free a cache's arrays. */
 static void runner_cache_clean(struct cache *c) {
   free(c->idx);

@@ -86,6 +86,14 @@ void runner_doself_recurse(struct runner *r, int c, const struct runner_leaf_loo
 void runner_dopair_recurse(struct runner *r, int ci, int cj,
                            const struct runner_leaf_loop *loop);
 
+/**
+ * @brief The box of the current positions of particles @p list (indices into
+ * space.parts), as a cell for the pruning tests: loc, width, h_max of them, dx_max 0
+ * (bins: a gather for a cell's few active particles needs only the neighbours around
+ * them; pruning with this box never drops one, so the sums are the same).
+ */
+void runner_box_of(const struct refsph_engine *e, const int *list, int n, struct cell *box);
+
 /* Density loop (runner_density.c). */
 /** @brief Symmetric density sums within cell @p c (recursing into its children). */
 void runner_doself_density(struct runner *r, int c);

@@ -184,6 +184,14 @@ void runner_gather_density(struct runner *r, int tc, const int *list, int n) {
     H_max = fmax(H_max, k->gamma * p->h);
   }
   const struct cell *tcell = &e->s.cells[tc];
+  /* Bins: a few active particles of a cell need only the neighbours around them. The
+   * box of their current positions (no drift margin) stands in for the cell's: it
+   * prunes more and never drops a neighbour, so the sums are the same. */
+  struct cell around;
+  if (e->bins && n > 0) {
+    runner_box_of(e, list, n, &around);
+    tcell = &around;
+  }
   const int slot = e->tcell_slot[tc];
   for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
     runner_gather_density_rec(r, tcell, e->ngb[q], list, n, H_max);

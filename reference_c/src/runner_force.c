@@ -129,21 +129,26 @@ void runner_doself_force(struct runner *r, int c) {
   runner_doself_recurse(r, c, &runner_force_leaves);
 }
 
-/** @brief Gather the force on every particle of @p tc from one leaf (or recurse). */
-static void runner_gather_force_rec(struct runner *r, const struct cell *tc, int cb) {
+/**
+ * @brief Gather the force on every (active) particle of @p tc from one leaf (or
+ * recurse); @p box bounds tc's particles for the pruning (tc itself, or with bins the
+ * box of its active particles).
+ */
+static void runner_gather_force_rec(struct runner *r, const struct cell *tc,
+                                    const struct cell *box, int cb) {
   const struct refsph_engine *e = r->e;
   const struct cell *b = &e->s.cells[cb];
   const struct kernel *k = &e->kernel;
   const struct cell_geom *g = &e->s.geom;
   if (b->count == 0) return;
-  const double reach = k->gamma * fmax(tc->h_max, b->h_max) + tc->dx_max + b->dx_max;
-  if (!cell_within(cell_box_dist2(g, tc, b), reach)) return;
+  const double reach = k->gamma * fmax(box->h_max, b->h_max) + box->dx_max + b->dx_max;
+  if (!cell_within(cell_box_dist2(g, box, b), reach)) return;
   if (b->split) {
-    for (int q = 0; q < b->nprogeny; q++) runner_gather_force_rec(r, tc, b->progeny[q]);
+    for (int q = 0; q < b->nprogeny; q++) runner_gather_force_rec(r, tc, box, b->progeny[q]);
     return;
   }
   struct cache *c = &r->cj;
-  runner_cache_force(e, c, b, tc, k->gamma * tc->h_max, tc->dx_max);
+  runner_cache_force(e, c, b, box, k->gamma * box->h_max, box->dx_max);
   if (c->n == 0) return;
   const double H_b = k->gamma * b->h_max;
   for (int l = 0; l < tc->count; l++) {
@@ -177,9 +182,21 @@ void runner_gather_force(struct runner *r, int tc) {
     iact_force_in(&e->kernel, &e->s.parts[tcell->offset + (size_t)l], &r->fin[l]);
     runner_force_acc_zero(&r->facc[l]);
   }
+  /* Bins: prune with the box of the cell's active particles (the same pairs, in the
+   * same order, are summed). */
+  const struct cell *box = tcell;
+  struct cell around;
+  if (e->bins) {
+    int n = 0;
+    for (int l = 0; l < tcell->count; l++)
+      if (engine_part_active(e, &e->s.parts[tcell->offset + (size_t)l]))
+        r->list[n++] = (int)tcell->offset + l;
+    runner_box_of(e, r->list, n, &around);
+    box = &around;
+  }
   const int slot = e->tcell_slot[tc];
   for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
-    runner_gather_force_rec(r, tcell, e->ngb[q]);
+    runner_gather_force_rec(r, tcell, box, e->ngb[q]);
   for (int l = 0; l < tcell->count; l++) {
     struct part *p = &e->s.parts[tcell->offset + (size_t)l];
     if (engine_part_active(e, p)) runner_force_add(p, &r->facc[l]);
