@@ -135,12 +135,14 @@ def cmd_run(args) -> int:
         if info is None:
             raise UsageError("an IC file needs --t-end T or --steps K")
         args.t_end = info.t_end
+    # --steps K of a case with time bins: the steps of the case's own time line.
+    time_end = info.t_end if info is not None and args.t_end is None else None
     result = simulate.run(
         state, params, engine=args.engine, t_end=args.t_end, steps=args.steps, dt=args.dt,
         threads=args.threads, mode=args.mode, snapshots=args.snapshots,
         outdir=Path(args.output), units=meta.get("units"), progress=not args.quiet,
         overwrite=args.overwrite, command=" ".join(["jaxsph"] + list(args.argv)),
-        restart=bool(meta.get("restart")), log=args.log,
+        restart=bool(meta.get("restart")), log=args.log, time_end=time_end,
     )
     c = result.conservation
     print(f"{result.n_steps} steps ({result.updates} particle updates) to t = {result.t:.6g} "

@@ -498,7 +498,8 @@ class StepLog:
 
 def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads=1,
         mode="symmetric", snapshots=2, outdir=None, units=None, progress=True,
-        desc="run", overwrite=False, command=None, restart=False, log=None) -> RunResult:
+        desc="run", overwrite=False, command=None, restart=False, log=None,
+        time_end=None) -> RunResult:
     """Initialise and run a state to ``t_end`` or for ``steps`` steps.
 
     Parameters
@@ -539,6 +540,8 @@ def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads
         ``io.is_restart_file``): continue it without initialisation or start-up.
     log : path, optional
         Write the step log there (`StepLog`).
+    time_end : float, optional
+        With time bins and ``steps``: the end of the time line (default ``t_end``).
 
     Returns
     -------
@@ -560,26 +563,28 @@ def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads
             raise InputError(f"a fixed dt ({checks.fmt(dt)}) needs integrator = global "
                              "(--set integrator=global); with time bins each particle takes "
                              "its own step", field="dt")
-        if t_end is None and not restart:
+        if t_end is None and time_end is None and not restart:
             raise InputError("time bins need an end time (--t-end; it fixes the time line), "
                              "or --set integrator=global for --steps", field="t_end")
     out = OutputDir(outdir, overwrite).acquire() if outdir is not None and snapshots > 0 else None
     try:
         return _run(state, params, out, engine=engine, t_end=t_end, steps=steps, dt=dt,
                     threads=threads, mode=mode, snapshots=snapshots, units=units,
-                    progress=progress, desc=desc, command=command, restart=restart, log=log)
+                    progress=progress, desc=desc, command=command, restart=restart, log=log,
+                    time_end=time_end)
     finally:
         if out is not None:
             out.release()
 
 
 def _run(state, params, out, *, engine, t_end, steps, dt, threads, mode, snapshots, units,
-         progress, desc, command, restart=False, log=None) -> RunResult:
+         progress, desc, command, restart=False, log=None, time_end=None) -> RunResult:
     from jaxsph import __version__, io
 
     wall0 = time.perf_counter()
-    stepper = _JaxStepper(state, params, t_end, restart) if engine == "jax" else _CStepper(
-        state, params, threads, mode, t_end, restart)
+    line_end = t_end if t_end is not None else time_end
+    stepper = _JaxStepper(state, params, line_end, restart) if engine == "jax" else _CStepper(
+        state, params, threads, mode, line_end, restart)
     step_log = StepLog(log) if log is not None else None
     code = "jaxsph" if engine == "jax" else "refsph"
     t0 = stepper.t

@@ -152,6 +152,7 @@ def test_evolve_matches_repeated_steps():
 
 def test_run_ends_on_t_end_and_reports():
     state, params, _ = _stirred(1, seed=12)
+    params = params.replace(integrator="global")  # the global driver (bins: test_timebins)
     t_end = 7.5 * float(state.dt)
     seen = []
     out, info = driver.run(state, params, t_end, callback=lambda s, info: seen.append(info),
@@ -171,6 +172,7 @@ def test_run_ends_on_t_end_and_reports():
 
 def test_run_redoes_after_overflow():
     state, params, grid = _stirred(2, n_part=200, seed=13)
+    params = params.replace(integrator="global")
     t_end = 3 * float(state.dt)
     ref, _ = driver.run(state, params, t_end, grid=grid)
     redos = []
@@ -184,6 +186,7 @@ def test_run_redoes_after_overflow():
 def _hot_spot_1d():
     """1D lattice with a hot centre: h grows there until a search radius outgrows a cell."""
     state, params = lattice_state(200, 1, u=1e-4)
+    params = params.replace(integrator="global")
     u = np.asarray(state.u).copy()
     u[98:102] = 50.0
     state = driver.initialise(state.replace(u=jnp.asarray(u)), params)
