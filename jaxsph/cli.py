@@ -163,9 +163,10 @@ def cmd_validate(args) -> int:
         return EXIT_OK if ok else EXIT_CHECK_FAILED
     if not args.case:
         raise UsageError("give a CASE or --all")
+    overrides = _parse_set(getattr(args, "set", None))
     report = validate.validate_case(args.case, engine=args.engine or "jax", size=args.size,
                                     outdir=Path(args.output), threads=args.threads,
-                                    mode=args.mode, progress=not args.quiet)
+                                    mode=args.mode, progress=not args.quiet, **overrides)
     print(report.summary())
     return EXIT_OK if report.passed else EXIT_CHECK_FAILED
 
@@ -294,6 +295,9 @@ def _add_validate(sub):
     _add_engine_opts(sp)
     sp.add_argument("-o", "--output", default="validation_out", metavar="DIR")
     sp.add_argument("--results", metavar="FILE.md", help="with --all: write a results table")
+    sp.add_argument("--set", action="append", metavar="NAME=VALUE",
+                    help="run parameter of the case (e.g. integrator=global); the gates are "
+                         "those of its integrator")
     sp.set_defaults(func=cmd_validate)
 
 

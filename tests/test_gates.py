@@ -20,6 +20,7 @@ import pytest
 from jaxsph import validate
 from jaxsph.validate import sedov as sedov_gates
 from jaxsph.validate import sod as sod_gates
+from jaxsph.oracle.state import INTEGRATORS
 from jaxsph.validate.gates import load_calibration, load_thresholds, within_margin
 
 CASES = ("sod_1d", "sod_2d", "sod_3d", "sedov_1d", "sedov_2d", "sedov_3d")
@@ -60,9 +61,9 @@ def inside(threshold: float, op: str) -> float:
     return threshold / STEP if op == "<=" else threshold * STEP
 
 
-def base_values(case: str, size: str, thresholds: dict, op: dict) -> dict:
+def base_values(case: str, size: str, thresholds: dict, op: dict, integrator: str) -> dict:
     """The case's measured gate values (inside values where none is recorded)."""
-    cal = load_calibration(case, size)
+    cal = load_calibration(case, size, integrator)
     out = {name: inside(t, op[name]) for name, t in thresholds.items()}
     out.update({name: mv for name, (mv, _) in cal.items() if name in out})
     if "peak_rho_min" in out:  # one measurement behind two gates
@@ -74,14 +75,15 @@ def failing(rows) -> set:
     return {g.name for g in rows if not g.passed}
 
 
+@pytest.mark.parametrize("integrator", INTEGRATORS)
 @pytest.mark.parametrize("size", SIZES)
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("case", CASES)
-def test_every_gate_bites_just_past_its_threshold(case, engine, size):
-    thresholds = load_thresholds(case, engine=engine, size=size)
+def test_every_gate_bites_just_past_its_threshold(case, engine, size, integrator):
+    thresholds = load_thresholds(case, engine=engine, size=size, integrator=integrator)
     op = ops(case, thresholds)
     assert set(op) == set(thresholds), "every threshold has a gate and every gate a threshold"
-    values = base_values(case, size, thresholds, op)
+    values = base_values(case, size, thresholds, op, integrator)
     assert failing(evaluate(case, values, thresholds)) == set(), "the measured values pass"
     for name in thresholds:
         for value, expect in ((past(thresholds[name], op[name]), {name}),
@@ -94,34 +96,37 @@ def test_every_gate_bites_just_past_its_threshold(case, engine, size):
             assert got == expect, f"{case} ({engine}, {size}) {name} at {value:.6g}: {got}"
 
 
+@pytest.mark.parametrize("integrator", INTEGRATORS)
 @pytest.mark.parametrize("case", CASES)
-def test_every_gate_has_a_calibration(case):
-    thresholds = load_thresholds(case, size="ci")
-    cal = load_calibration(case, "ci")
+def test_every_gate_has_a_calibration(case, integrator):
+    thresholds = load_thresholds(case, size="ci", integrator=integrator)
+    cal = load_calibration(case, "ci", integrator)
     assert set(cal) == set(thresholds), f"{case}: [measured] and thresholds differ"
     assert all(margin >= 1.0 for _, margin in cal.values())
 
 
+@pytest.mark.parametrize("integrator", INTEGRATORS)
 @pytest.mark.parametrize("size", SIZES)
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("case", CASES)
-def test_thresholds_within_documented_margin(case, engine, size):
-    thresholds = load_thresholds(case, engine=engine, size=size)
+def test_thresholds_within_documented_margin(case, engine, size, integrator):
+    thresholds = load_thresholds(case, engine=engine, size=size, integrator=integrator)
     op = ops(case, thresholds)
     loose = []
-    for name, (measured, margin) in load_calibration(case, size).items():
+    for name, (measured, margin) in load_calibration(case, size, integrator).items():
         if not within_margin(thresholds[name], measured, margin, op[name]):
             loose.append(f"{name}: threshold {thresholds[name]:.4g} {op[name]} measured "
                          f"{measured:.4g}, margin {margin:.3g}")
     assert not loose, f"{case} ({engine}, {size}): " + "; ".join(loose)
 
 
+@pytest.mark.parametrize("integrator", INTEGRATORS)
 @pytest.mark.parametrize("case", CASES)
-def test_ten_fold_loosening_is_caught(case):
+def test_ten_fold_loosening_is_caught(case, integrator):
     """The margin check itself: every threshold loosened 10x falls outside its margin."""
-    thresholds = load_thresholds(case, size="ci")
+    thresholds = load_thresholds(case, size="ci", integrator=integrator)
     op = ops(case, thresholds)
-    for name, (measured, margin) in load_calibration(case, "ci").items():
+    for name, (measured, margin) in load_calibration(case, "ci", integrator).items():
         t = thresholds[name]
         loose = (t * 10 if t else 1e-300) if op[name] == "<=" else t / 10
         assert within_margin(t, measured, margin, op[name]), name

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from jaxsph.cases import CASES
 from jaxsph.compilation import release_compiled_programs
+from jaxsph.oracle.state import PARAM_DEFAULTS
 from jaxsph.validate import sedov as sedov_gates
 from jaxsph.validate import sod as sod_gates
 from jaxsph.validate.gates import Gate, load_thresholds
@@ -70,7 +71,7 @@ def _conservation_gates(cons: dict, thresholds: dict) -> list[Gate]:
 
 def validate_case(case: str, engine: str = "jax", size: str = "ci", outdir="validation_out",
                   threads: int = 1, mode: str = "symmetric", progress: bool = True,
-                  write: bool = True) -> CaseReport:
+                  write: bool = True, **overrides) -> CaseReport:
     """Run one case to its end time and evaluate its gates.
 
     Parameters
@@ -91,6 +92,9 @@ def validate_case(case: str, engine: str = "jax", size: str = "ci", outdir="vali
         Show a progress bar.
     write : bool
         Write the ECSV and PNG files.
+    **overrides
+        Run parameters of the case (``integrator``, ``limiter``, ``cfl``, ...,
+        ``jaxsph validate --set``); the gates are those of the run's integrator.
 
     Returns
     -------
@@ -100,15 +104,17 @@ def validate_case(case: str, engine: str = "jax", size: str = "ci", outdir="vali
         raise ValueError(f"unknown case {case!r}; choose one of {', '.join(ALL_CASES)}")
     if engine not in ENGINES:
         raise ValueError(f"engine is {engine!r}, must be 'jax' or 'c'")
-    thresholds = load_thresholds(case, engine=engine, size=size)
-    result, info = run_case(case, engine, size, threads, mode, progress)
+    integrator = overrides.get("integrator", PARAM_DEFAULTS["integrator"])
+    thresholds = load_thresholds(case, engine=engine, size=size, integrator=integrator)
+    result, info = run_case(case, engine, size, threads, mode, progress, **overrides)
     final = result.state.to_numpy()
     prob = exact_problem(info, result.t)
     m = measure(final, prob)
     if info.kind == "sod":
         if info.dim == 1:
             # Convergence: the same case at half the resolution (cases.md: order >= 0.5).
-            half, _ = run_case(case, engine, size, threads, mode, progress, n=info.n // 2)
+            half, _ = run_case(case, engine, size, threads, mode, progress, n=info.n // 2,
+                               **overrides)
             m_half = measure(half.state.to_numpy(), prob)
             m["l1_rho_half"] = m_half["l1_rho"]
             m["order_rho"] = convergence_order([info.n // 2, info.n],

@@ -17,9 +17,15 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
+from jaxsph.oracle.state import PARAM_DEFAULTS
+
 THRESHOLDS_FILE = "thresholds.toml"
 #: Sub-tables of a case that record its calibration, not threshold overrides.
-CALIBRATION_TABLES = ("measured", "margin", "measured_full", "margin_full")
+CALIBRATION_TABLES = ("measured", "margin", "measured_full", "margin_full",
+                      "measured_bins", "margin_bins", "measured_full_bins", "margin_full_bins")
+#: Integrators whose runs have their own override tables (``[case.bins]``,
+#: ``[case.full_bins]``): the base tables hold the global step's thresholds.
+INTEGRATOR_TABLES = ("bins",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,8 +84,9 @@ def _load_table() -> dict:
         return tomllib.load(f)
 
 
-def load_thresholds(case: str, engine: str = "jax", size: str = "ci") -> dict[str, float]:
-    """Thresholds of one case, with engine- or size-specific overrides applied.
+def load_thresholds(case: str, engine: str = "jax", size: str = "ci",
+                    integrator: str = PARAM_DEFAULTS["integrator"]) -> dict[str, float]:
+    """Thresholds of one case, with engine-, size- and integrator-specific overrides applied.
 
     Parameters
     ----------
@@ -89,6 +96,9 @@ def load_thresholds(case: str, engine: str = "jax", size: str = "ci") -> dict[st
         Engine; ``[case.c]`` tables override ``[case]`` entries.
     size : {"ci", "full"}
         Size; ``[case.full]`` tables override for the full size.
+    integrator : {"bins", "global"}
+        ``[case.bins]`` (and ``[case.full_bins]``) override for runs with time bins
+        where bins make the error different (``validation/thresholds.toml``).
 
     Returns
     -------
@@ -103,13 +113,18 @@ def load_thresholds(case: str, engine: str = "jax", size: str = "ci") -> dict[st
     for k in CALIBRATION_TABLES:
         nested.pop(k, None)
     out = {k: float(v) for k, v in entry.items()}
-    for key in (size, engine, f"{size}_{engine}"):
+    keys = (size, engine, f"{size}_{engine}")
+    if integrator in INTEGRATOR_TABLES:
+        keys += (integrator, f"{size}_{integrator}")
+    for key in keys:
         if key in nested:
             out.update({k: float(v) for k, v in nested[key].items()})
     return out
 
 
-def load_calibration(case: str, size: str = "ci") -> dict[str, tuple[float, float]]:
+def load_calibration(case: str, size: str = "ci",
+                     integrator: str = PARAM_DEFAULTS["integrator"]
+                     ) -> dict[str, tuple[float, float]]:
     """Measured value and margin each threshold of ``case`` was calibrated with.
 
     Parameters
@@ -119,6 +134,9 @@ def load_calibration(case: str, size: str = "ci") -> dict[str, tuple[float, floa
     size : {"ci", "full"}
         ``"ci"`` reads ``[case.measured]`` / ``[case.margin]``; ``"full"`` reads
         ``[case.measured_full]`` with ``[case.margin_full]``, else ``[case.margin]``.
+    integrator : {"bins", "global"}
+        With ``bins``, ``[case.measured_bins]`` / ``[case.margin_bins]`` (``_full_bins``
+        at full size) replace the entries of the gates they list.
 
     Returns
     -------
@@ -130,8 +148,12 @@ def load_calibration(case: str, size: str = "ci") -> dict[str, tuple[float, floa
         raise KeyError(f"no thresholds for case {case!r} in {thresholds_path()}")
     entry = table[case]
     suffix = "" if size == "ci" else f"_{size}"
-    measured = entry.get(f"measured{suffix}", {})
+    measured = dict(entry.get(f"measured{suffix}", {}))
     margin = {**entry.get("margin", {}), **entry.get(f"margin{suffix}", {})}
+    if integrator in INTEGRATOR_TABLES:
+        measured.update(entry.get(f"measured{suffix}_{integrator}", {}))
+        margin.update(entry.get(f"margin_{integrator}", {}))
+        margin.update(entry.get(f"margin{suffix}_{integrator}", {}))
     missing = sorted(set(measured) - set(margin))
     if missing:
         raise KeyError(f"{case}: no margin for {', '.join(missing)} in {thresholds_path()}")
