@@ -111,7 +111,9 @@ def test_lockstep_case_bins(case):
 FREE_RUN_BINS_L1 = 1e-8
 
 
-@pytest.mark.parametrize("case", ["sod_1d", "sedov_1d", "sod_2d",
+@pytest.mark.parametrize("case", ["sod_1d", "sod_2d",
+                                  # 5224 oracle steps (about 5 minutes here): -m slow
+                                  pytest.param("sedov_1d", marks=pytest.mark.slow),
                                   pytest.param("sedov_2d", marks=pytest.mark.slow)])
 def test_free_run_to_end_bins(case):
     """Two independent runs with bins to the case's end, the same steps, rho within 1e-8.
