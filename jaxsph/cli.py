@@ -199,7 +199,12 @@ def cmd_tasks(args) -> int:
 
     state, params, info, _ = _load_input(args)
     out = Path(args.output)
-    stats = timeline.draw(state, params, out, threads=args.threads, mode=args.mode)
+    time_end = getattr(info, "t_end", None)
+    if params.integrator == "bins" and time_end is None:
+        raise UsageError("an IC file's time-bin step needs a time line: use a case, or "
+                         "--set integrator=global")
+    stats = timeline.draw(state, params, out, threads=args.threads, mode=args.mode,
+                          time_end=time_end)
     print(f"wrote {out}: {stats['ntasks']} tasks on {stats['threads']} threads, "
           f"step {stats['wall'] * 1e3:.1f} ms, efficiency {stats['efficiency']:.0%}")
     return EXIT_OK

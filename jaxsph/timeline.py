@@ -22,8 +22,12 @@ def _records(engine) -> list[dict]:
     return out
 
 
-def record_step(state, params, threads=2, mode="symmetric"):
+def record_step(state, params, threads=2, mode="symmetric", time_end=None):
     """Run one C-engine step with the task dump on.
+
+    With time bins the engine starts up on the time line ``[t, time_end]`` and the
+    step drawn is the first after the start-up: only the tasks of cells with active
+    particles run, and only those are recorded.
 
     Parameters
     ----------
@@ -35,6 +39,8 @@ def record_step(state, params, threads=2, mode="symmetric"):
         Worker threads.
     mode : {"symmetric", "deterministic"}
         Interaction mode.
+    time_end : float, optional
+        With ``integrator = bins``: the end of the time line (required).
 
     Returns
     -------
@@ -47,12 +53,16 @@ def record_step(state, params, threads=2, mode="symmetric"):
 
     with engine_c.Engine.from_state(state, params, threads=threads, mode=mode,
                                     task_dump=True) as eng:
+        if getattr(params, "integrator", "global") == "bins":
+            if time_end is None:
+                raise ValueError("a time-bin step needs the end of the time line (time_end)")
+            eng.set_timeline(float(state.t), float(time_end), 0)
         eng.initialise()
         eng.step()
         return _records(eng), eng.stats()
 
 
-def draw(state, params, path, threads=2, mode="symmetric") -> dict:
+def draw(state, params, path, threads=2, mode="symmetric", time_end=None) -> dict:
     """Record one step and draw its timeline as a PNG.
 
     Parameters
@@ -67,6 +77,8 @@ def draw(state, params, path, threads=2, mode="symmetric") -> dict:
         Worker threads.
     mode : {"symmetric", "deterministic"}
         Interaction mode.
+    time_end : float, optional
+        With time bins: the end of the time line (`record_step`).
 
     Returns
     -------
@@ -78,7 +90,7 @@ def draw(state, params, path, threads=2, mode="symmetric") -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    records, stats = record_step(state, params, threads=threads, mode=mode)
+    records, stats = record_step(state, params, threads=threads, mode=mode, time_end=time_end)
     if not records:
         raise RuntimeError("the C engine recorded no tasks")
     labels = sorted({r["label"] for r in records})
@@ -100,7 +112,9 @@ def draw(state, params, path, threads=2, mode="symmetric") -> dict:
     ax.set_xlabel("time since the step began (ms)")
     ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8, frameon=False)
     wall = float(stats.get("wall", tasked))
-    ax.set_title(f"one step, N = {state.n}, {threads} threads, {mode}: {len(records)} tasks, "
+    active = f", {stats['nactive']} active" if stats.get("nactive", state.n) != state.n else ""
+    ax.set_title(f"one step, N = {state.n}{active}, {threads} threads, {mode}: "
+                 f"{len(records)} tasks, "
                  f"step {wall * 1e3:.1f} ms, task phases {tasked * 1e3:.1f} ms, "
                  f"efficiency {efficiency:.0%}")
     fig.savefig(Path(path), dpi=110)

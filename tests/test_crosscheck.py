@@ -162,7 +162,8 @@ def test_crosscheck_user_ics_file(tmp_path):
               "--report", str(report)])
     assert r.returncode == 0, r.stdout + r.stderr
     data = json.loads(report.read_text())
-    assert data["passed"] and len(data["steps"]) == 5
+    # With time bins the start-up is compared first (step 0), then the 5 steps.
+    assert data["passed"] and len(data["steps"]) == 6 and data["steps"][0]["step"] == 0
     assert set(data["steps"][0]["fields"]) >= {"x", "v", "u", "h", "rho", "pressure", "a_hydro",
                                                "u_dt", "h_dt", "v_sig", "dt"}
 

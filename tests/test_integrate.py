@@ -206,12 +206,18 @@ def test_run_goes_on_from_the_step_before_a_failure():
     # on from there after the reallocation.
     assert infos[0].redos == 1 and 0 < infos[0].steps < 12
     assert infos[-1].steps == 12 and infos[-1].grid != grid
-    # Every step is taken once, on the same grid, whatever the chunking: bitwise equal.
+    # Every step is taken once, on the same grid, whatever the chunking: the same
+    # trajectory. Not bitwise: XLA compiles the 1-step and the 64-step chunk programs
+    # with different fusions, whose sums round differently in the last bits (measured
+    # 2026-12-18: 1.7e-18 in v after one step, 2.3e-13 in a_hydro after 12); a step
+    # taken twice, or a failed step's values fed on, differ by far more.
     one, one_infos = runs[1]
     assert one_infos[-1].steps == 12 and one_infos[-1].redos == infos[-1].redos
-    for name in ("x", "v", "u", "h", "rho", "t"):
-        np.testing.assert_array_equal(np.asarray(getattr(out, name)),
-                                      np.asarray(getattr(one, name)))
+    np.testing.assert_array_equal(np.asarray(out.t), np.asarray(one.t))
+    for name in ("x", "v", "u", "h", "rho"):
+        a, b = np.asarray(getattr(out, name)), np.asarray(getattr(one, name))
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max(),
+                                   err_msg=name)
 
 
 def test_no_in_step_rebuild_on_overflowed_tables():
