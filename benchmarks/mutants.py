@@ -45,6 +45,8 @@ class Mutant:
 _LOCKSTEP_1D = ("pytest",
                 "tests/test_lockstep.py::test_lockstep_one_step[kernel=cubic_spline-dim=1]")
 _GATES = ("pytest", "tests/test_gates.py")
+_LOCKSTEP_BINS = ("pytest", "tests/test_crosscheck.py::test_lockstep_mixed_bins"
+                  "[2-deterministic]")
 
 #: The documented list. C physics mutants are meant to be caught by the independent
 #: C reference (ctest naive_physics) on their own; the kick mutants, which the C
@@ -86,6 +88,15 @@ MUTANTS = [
            "  const double half = 0.5 * dt;\n", "  const double half = 0.5 * dt * (1.0 + 1e-11);\n",
            (_LOCKSTEP_1D,), "kick factor off by 1e-11: below the 1e-10 lockstep tolerance, "
            "above the 1e-12 round-off floor"),
+    Mutant("bins_inactive_not_drifted", "reference_c/src/runner_timebins.c",
+           "    p[i].h *= exp(w);\n",
+           "    if (timeline_active(p[i].time_bin, ctx->e->tick)) p[i].h *= exp(w);\n",
+           (_LOCKSTEP_BINS,), "time bins: the h of an inactive particle not drifted "
+           "(tests/test_crosscheck.py names the phase: drift, field h)"),
+    Mutant("bins_kick2_full_step", "reference_c/src/runner_timebins.c",
+           "(double)(bin_step(p[i].time_bin) / 2) * e->tau);",
+           "(double)(bin_step(p[i].time_bin)) * e->tau);",
+           (_LOCKSTEP_BINS,), "time bins: kick2 over the whole step instead of its half"),
     Mutant("gate_le_loosened", "jaxsph/validate/gates.py",
            "            return self.measured <= self.threshold\n",
            "            return self.measured <= self.threshold * 10\n",
