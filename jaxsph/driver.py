@@ -803,7 +803,7 @@ def _run_bins(state: State, params: Params, t_end: float, *, max_steps, callback
     limit = np.iinfo(np.int32).max if max_steps is None else int(max_steps)
     steps, redos, tries, log = 0, 0, 0, []
     stopped = False
-    prev_step_tick = int(_host(state.tick))
+    prev_step_tick = int(_host(timeline.last_step_tick(state.tick, state.time_bin)))
     tau = float(_host(bins.tau_of(state)))
     while steps < limit and int(_host(timeline.next_tick(state.tick, state.time_bin))) <= \
             int(_host(n_out)):

@@ -381,7 +381,11 @@ class _CStepper:
         self.histogram = None
         self.prev_step_tick = None
         if restart:
-            self.prev_step_tick = self.engine.tick if self.bins else None
+            if self.bins:
+                from jaxsph.oracle import timeline
+
+                self.prev_step_tick = int(timeline.last_step_tick(
+                    self.engine.tick, self.engine.get("time_bin")))
             return
         if self.bins and t_end is None:
             raise InputError("time bins need an end time (--t-end; it fixes the time "
@@ -421,8 +425,12 @@ class _CStepper:
             tb, te = self.engine.timeline
             dt = float(tick - prev) * float(timeline.time_base(tb, te))
             self.prev_step_tick = tick
-            row = StepLogRow(len(self.log) + 1, self.t, dt, int(st["bin_min"]),
-                             int(st["bin_max"]), int(st["nactive"]), int(st["nwoken"]))
+            # The bins from the ticks of this step and the last (as the oracle's log):
+            # an output drift in between does not count.
+            row = StepLogRow(len(self.log) + 1, self.t, dt,
+                             int(timeline.max_active_bin(tick - prev)),
+                             int(timeline.max_active_bin(tick)), int(st["nactive"]),
+                             int(st["nwoken"]))
         else:
             row = StepLogRow(len(self.log) + 1, self.t, float(size), 0, 0, self.engine.n, 0)
         self.log.append(row)

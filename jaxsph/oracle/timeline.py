@@ -96,6 +96,17 @@ def next_tick(n, time_bin):
     return jnp.min(next_end(n, time_bin))
 
 
+def last_step_tick(n, time_bin):
+    """Return the tick of the last step at or before tick n: the latest step start.
+
+    Every particle's current step began at ``D floor(n / D)``; the particles of the
+    last step began theirs there, the others earlier. An output drift between steps
+    does not change it (the step log's ``dt`` and ``bin_min`` are measured from it).
+    """
+    d = _safe_step(time_bin)
+    return jnp.max(d * jnp.floor_divide(_i64(n), d))
+
+
 def ticks_of(dt, tau):
     """Return ``trunc(dt / tau)`` as int64, computed as ``dt * (1/tau)`` and clamped (`TICKS_CLAMP`)."""
     m = dt * (1.0 / tau)
