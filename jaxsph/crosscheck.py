@@ -102,7 +102,11 @@ class CrosscheckReport:
                          f"{self.final_l1_rho:.3e} (limit {FREE_RUN_L1:g})")
         if self.failure is None:
             what = ("agree to " + f"{self.rtol:g}") if self.mode == "lockstep" else "ran"
-            lines.append(f"PASSED: {len(self.steps)} steps {what}")
+            n = len(self.steps)
+            if self.steps and self.steps[0].step == 0:   # time bins: the start-up first
+                lines.append(f"PASSED: the start-up and {n - 1} steps {what}")
+            else:
+                lines.append(f"PASSED: {n} steps {what}")
         elif "reason" in self.failure:
             lines.append(f"FAILED at step {self.failure['step']}: {self.failure['reason']}")
         else:
