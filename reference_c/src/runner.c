@@ -79,6 +79,7 @@ static void runner_cache_clean(struct cache *c) {
   free(c->Hinv);
   free(c->bin);
   free(c->active);
+  free(c->act);
   free(c->dacc);
   free(c->fin);
   free(c->facc);
@@ -101,11 +102,12 @@ static int runner_cache_init(struct cache *c, int cap) {
   c->Hinv = malloc(n * sizeof *c->Hinv);
   c->bin = malloc(n * sizeof *c->bin);
   c->active = malloc(n * sizeof *c->active);
+  c->act = malloc(n * sizeof *c->act);
   c->dacc = malloc(n * sizeof *c->dacc);
   c->fin = malloc(n * sizeof *c->fin);
   c->facc = malloc(n * sizeof *c->facc);
   if (!c->idx || !c->x || !c->y || !c->z || !c->vx || !c->vy || !c->vz || !c->m || !c->H2 ||
-      !c->Hinv || !c->bin || !c->active || !c->dacc || !c->fin || !c->facc) {
+      !c->Hinv || !c->bin || !c->active || !c->act || !c->dacc || !c->fin || !c->facc) {
     runner_cache_clean(c);
     return REFSPH_ENOMEM;
   }

@@ -32,6 +32,8 @@ struct cache {
   double *Hinv;               /*!< 1/H */
   int *bin;                   /*!< time bins (force loop: the neighbour rule) */
   int *active;                /*!< nonzero for active particles (bins) */
+  int *act;                   /*!< positions of the active entries, in cache order */
+  int nact;                   /*!< number of active entries */
   struct part_density *dacc;  /*!< density accumulators */
   struct force_in *fin;       /*!< force inputs */
   struct force_acc *facc;     /*!< force accumulators */

@@ -36,7 +36,7 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
                                  double reach, double grow, int own_h) {
   const struct part *parts = e->s.parts + cell->offset;
   const double gamma = e->kernel.gamma;
-  int n = 0;
+  int n = 0, nact = 0;
   for (int i = 0; i < cell->count; i++) {
     const struct part *p = &parts[i];
     const double H = own_h ? gamma * p->h : 0.0;
@@ -54,10 +54,26 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
     c->H2[n] = H * H;
     c->Hinv[n] = own_h ? 1.0 / H : 0.0;
     c->active[n] = engine_part_active(e, p);
+    if (c->active[n]) c->act[nact++] = n;
     runner_density_zero(&c->dacc[n]);
     n++;
   }
   c->n = n;
+  c->nact = nact;
+}
+
+/** @brief One cached pair: the symmetric density sums if they interact. */
+static inline void runner_density_pair(const struct kernel *k, const struct cell_geom *g,
+                                       const struct cache *a, int i, struct cache *b, int j,
+                                       struct part_density *ai) {
+  const double dx[3] = {cell_wrap(a->x[i] - b->x[j], g->box[0], g->half[0]),
+                        cell_wrap(a->y[i] - b->y[j], g->box[1], g->half[1]),
+                        cell_wrap(a->z[i] - b->z[j], g->box[2], g->half[2])};
+  const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+  if (r2 >= a->H2[i] && r2 >= b->H2[j]) return;
+  const double dv[3] = {a->vx[i] - b->vx[j], a->vy[i] - b->vy[j], a->vz[i] - b->vz[j]};
+  iact_density(k, r2, dx, dv, a->m[i], b->m[j], a->H2[i], b->H2[j], a->Hinv[i], b->Hinv[j],
+               ai, &b->dacc[j]);
 }
 
 /** @brief Symmetric density sums of a leaf with itself (self term included). */
@@ -67,19 +83,19 @@ static void runner_doself_density_leaf(struct runner *r, const struct cell *cell
   const struct cell_geom *g = &e->s.geom;
   struct cache *c = &r->ci;
   runner_cache_density(e, c, cell, NULL, 0.0, 0.0, 1);
+  /* Only pairs with an active particle count (every pair in global mode). An inactive
+   * a meets only the active b > a (from c->act, q the first of them): the pairs are
+   * visited in the same order as by the full double loop, so every sum that is kept
+   * is rounded the same, and the work is O(active x count), not O(count^2). */
+  int q = 0;
   for (int a = 0; a < c->n; a++) {
     struct part_density acc = c->dacc[a];
     iact_density_self(k, c->m[a], &acc);
-    for (int b = a + 1; b < c->n; b++) {
-      if (!c->active[a] && !c->active[b]) continue; /* neither takes its sums */
-      const double dx[3] = {cell_wrap(c->x[a] - c->x[b], g->box[0], g->half[0]),
-                            cell_wrap(c->y[a] - c->y[b], g->box[1], g->half[1]),
-                            cell_wrap(c->z[a] - c->z[b], g->box[2], g->half[2])};
-      const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-      if (r2 >= c->H2[a] && r2 >= c->H2[b]) continue;
-      const double dv[3] = {c->vx[a] - c->vx[b], c->vy[a] - c->vy[b], c->vz[a] - c->vz[b]};
-      iact_density(k, r2, dx, dv, c->m[a], c->m[b], c->H2[a], c->H2[b], c->Hinv[a],
-                   c->Hinv[b], &acc, &c->dacc[b]);
+    while (q < c->nact && c->act[q] <= a) q++;
+    if (c->active[a]) {
+      for (int b = a + 1; b < c->n; b++) runner_density_pair(k, g, c, a, c, b, &acc);
+    } else {
+      for (int l = q; l < c->nact; l++) runner_density_pair(k, g, c, a, c, c->act[l], &acc);
     }
     c->dacc[a] = acc;
   }
@@ -100,20 +116,15 @@ static void runner_dopair_density_leaf(struct runner *r, const struct cell *ci,
   if (a->n == 0) return;
   runner_cache_density(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, 1);
   if (b->n == 0) return;
+  /* Only pairs with an active particle count: an inactive i meets only b's active j
+   * (b->act), in the same order as the full double loop (see the self loop). */
+  if (a->nact == 0 && b->nact == 0) return;
   for (int i = 0; i < a->n; i++) {
     struct part_density acc = a->dacc[i];
-    const double xi = a->x[i], yi = a->y[i], zi = a->z[i];
-    const int ai = a->active[i];
-    for (int j = 0; j < b->n; j++) {
-      if (!ai && !b->active[j]) continue; /* neither takes its sums */
-      const double dx[3] = {cell_wrap(xi - b->x[j], g->box[0], g->half[0]),
-                            cell_wrap(yi - b->y[j], g->box[1], g->half[1]),
-                            cell_wrap(zi - b->z[j], g->box[2], g->half[2])};
-      const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-      if (r2 >= a->H2[i] && r2 >= b->H2[j]) continue;
-      const double dv[3] = {a->vx[i] - b->vx[j], a->vy[i] - b->vy[j], a->vz[i] - b->vz[j]};
-      iact_density(k, r2, dx, dv, a->m[i], b->m[j], a->H2[i], b->H2[j], a->Hinv[i],
-                   b->Hinv[j], &acc, &b->dacc[j]);
+    if (a->active[i]) {
+      for (int j = 0; j < b->n; j++) runner_density_pair(k, g, a, i, b, j, &acc);
+    } else {
+      for (int l = 0; l < b->nact; l++) runner_density_pair(k, g, a, i, b, b->act[l], &acc);
     }
     a->dacc[i] = acc;
   }

@@ -41,7 +41,7 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
                                double grow) {
   const struct part *parts = e->s.parts + cell->offset;
   const struct kernel *k = &e->kernel;
-  int n = 0;
+  int n = 0, nact = 0;
   for (int i = 0; i < cell->count; i++) {
     const struct part *p = &parts[i];
     const double H = k->gamma * p->h;
@@ -58,18 +58,19 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
     c->H2[n] = H * H;
     c->bin[n] = p->time_bin;
     c->active[n] = engine_part_active(e, p);
+    if (c->active[n]) c->act[nact++] = n;
     iact_force_in(k, p, &c->fin[n]);
     runner_force_acc_zero(&c->facc[n]);
     n++;
   }
   c->n = n;
+  c->nact = nact;
 }
 
 /** @brief One cached pair of particles: the symmetric force if they interact. */
 static inline void runner_force_pair(const struct kernel *k, const struct cell_geom *g,
                                      struct cache *a, int i, struct cache *b, int j,
                                      struct force_acc *ai) {
-  if (!a->active[i] && !b->active[j]) return; /* neither takes its sums */
   const double dx[3] = {cell_wrap(a->x[i] - b->x[j], g->box[0], g->half[0]),
                         cell_wrap(a->y[i] - b->y[j], g->box[1], g->half[1]),
                         cell_wrap(a->z[i] - b->z[j], g->box[2], g->half[2])};
@@ -86,9 +87,19 @@ static void runner_doself_force_leaf(struct runner *r, const struct cell *cell) 
   const struct refsph_engine *e = r->e;
   struct cache *c = &r->ci;
   runner_cache_force(e, c, cell, NULL, 0.0, 0.0);
+  /* Only pairs with an active particle count (every pair in global mode): an inactive
+   * i meets only the active j > i (c->act from q), in the order of the full double
+   * loop, so the kept sums round the same; O(active x count) work. */
+  int q = 0;
   for (int i = 0; i < c->n; i++) {
     struct force_acc acc = c->facc[i];
-    for (int j = i + 1; j < c->n; j++) runner_force_pair(&e->kernel, &e->s.geom, c, i, c, j, &acc);
+    while (q < c->nact && c->act[q] <= i) q++;
+    if (c->active[i]) {
+      for (int j = i + 1; j < c->n; j++) runner_force_pair(&e->kernel, &e->s.geom, c, i, c, j, &acc);
+    } else {
+      for (int l = q; l < c->nact; l++)
+        runner_force_pair(&e->kernel, &e->s.geom, c, i, c, c->act[l], &acc);
+    }
     c->facc[i] = acc;
   }
   /* Only active particles take their sums (all in global mode): no reaction on others. */
@@ -106,9 +117,16 @@ static void runner_dopair_force_leaf(struct runner *r, const struct cell *ci,
   if (a->n == 0) return;
   runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max);
   if (b->n == 0) return;
+  /* An inactive i meets only b's active j (b->act), in the full loop's order. */
+  if (a->nact == 0 && b->nact == 0) return;
   for (int i = 0; i < a->n; i++) {
     struct force_acc acc = a->facc[i];
-    for (int j = 0; j < b->n; j++) runner_force_pair(&e->kernel, &e->s.geom, a, i, b, j, &acc);
+    if (a->active[i]) {
+      for (int j = 0; j < b->n; j++) runner_force_pair(&e->kernel, &e->s.geom, a, i, b, j, &acc);
+    } else {
+      for (int l = 0; l < b->nact; l++)
+        runner_force_pair(&e->kernel, &e->s.geom, a, i, b, b->act[l], &acc);
+    }
     a->facc[i] = acc;
   }
   for (int i = 0; i < a->n; i++)
