@@ -48,12 +48,19 @@ static void runner_limiter_rec(struct runner *r, const struct cell *tc, int cb) 
     c->bin[n] = p->time_bin;
     n++;
   }
+  /* Prune with the box of the leaf's active particles (their current positions, so
+   * without b's drift margin) instead of the whole leaf: a few active particles wake
+   * only what is around them. Wake-ups are minima, so pruning never changes them. */
+  if (n == 0) return;
+  struct cell around;
+  runner_box_of(e, c->idx, n, &around);
+  if (!cell_within(cell_box_dist2(g, tc, &around), H_max + tc->dx_max)) return;
   for (int l = 0; l < tc->count; l++) {
     const int pj_index = (int)tc->offset + l;
     struct part *pj = &e->s.parts[pj_index];
     /* Only a j more than 2 bins above some active i of the leaf, and within its reach. */
     if (pj->time_bin <= bin_min + RUNNER_LIMITER_MAX_DELTA_BIN ||
-        !cell_within(cell_point_dist2(g, b, pj->x), H_max + b->dx_max))
+        !cell_within(cell_point_dist2(g, &around, pj->x), H_max))
       continue;
     int wake = pj->wakeup;
     for (int i = 0; i < n; i++) {
