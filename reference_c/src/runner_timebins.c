@@ -245,14 +245,15 @@ void runner_do_wake_kick1(struct refsph_engine *e, struct runner_bins_result *ou
 static void runner_next_tick_mapper(void *chunk, size_t count, void *extra) {
   struct runner_bins_ctx *ctx = extra;
   const struct part *p = chunk;
-  int64_t next = INT64_MAX;
+  int bin_min = TIMELINE_NO_BIN;
   int64_t local[REFSPH_NUM_BINS] = {0};
   for (size_t i = 0; i < count; i++) {
-    const int64_t end = next_end(ctx->n, p[i].time_bin);
-    if (end < next) next = end;
+    if (p[i].time_bin < bin_min) bin_min = p[i].time_bin;
     local[p[i].time_bin]++;
   }
-  runner_atomic_min64(&ctx->next, next);
+  /* next_end(n, b) does not decrease with b (bin 0 gives n itself): the smallest end
+   * is that of the smallest bin, one division per chunk instead of one per particle. */
+  if (count > 0) runner_atomic_min64(&ctx->next, next_end(ctx->n, bin_min));
   if (ctx->bins != NULL)
     for (int b = 0; b < REFSPH_NUM_BINS; b++)
       if (local[b]) atomic_fetch_add_explicit(&ctx->bins[b], local[b], memory_order_relaxed);
