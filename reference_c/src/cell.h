@@ -41,6 +41,8 @@ struct cell {
   _Atomic int hold;  /*!< number of locked descendants (atomic) */
   _Atomic int owner; /*!< queue that last ran a task on it (atomic, relaxed: a hint) */
   int nactive;       /*!< bins: active particles, task cells and below (set before each graph run) */
+  double act_lo[3];  /*!< bins, leaves: lower bounds of the active particles' positions (with nactive) */
+  double act_hi[3];  /*!< bins, leaves: upper bounds */
 };
 
 /** @brief Minimum image of a coordinate difference (one shift by L into [−L/2, L/2]). */

@@ -65,6 +65,18 @@ void runner_box_of(const struct refsph_engine *e, const int *list, int n, struct
   box->h_max = h_max;
 }
 
+void runner_active_box(const struct refsph_engine *e, const struct cell *other,
+                       struct cell *box, double *reach) {
+  memset(box, 0, sizeof *box);
+  *reach = -1.0;
+  if (other->nactive == 0) return;
+  for (int a = 0; a < 3; a++) {
+    box->loc[a] = other->act_lo[a];
+    box->width[a] = other->act_hi[a] - other->act_lo[a];
+  }
+  *reach = e->kernel.gamma * other->h_max;
+}
+
 /** @brief Free a cache's arrays. */
 static void runner_cache_clean(struct cache *c) {
   free(c->idx);

@@ -94,6 +94,15 @@ void runner_dopair_recurse(struct runner *r, int ci, int cj,
  * (bins: a gather for a cell's few active particles needs only the neighbours around
  * them; pruning with this box never drops one, so the sums are the same).
  */
+/**
+ * @brief Bins: the inactive particles of one leaf of a pair that can meet an active
+ * particle of the other leaf @p other are within max(own H, @p reach) of @p box (the
+ * bounds of other's active positions from the marking pass, reach γ h_max of other);
+ * reach < 0 if other has no active particle (then none can).
+ */
+void runner_active_box(const struct refsph_engine *e, const struct cell *other,
+                       struct cell *box, double *reach);
+
 void runner_box_of(const struct refsph_engine *e, const int *list, int n, struct cell *box);
 
 /* Density loop (runner_density.c). */

@@ -30,10 +30,14 @@ static void runner_density_add(struct part *p, const struct part_density *a) {
  * those within max(own H, @p reach) + @p grow of it (all if other is NULL).
  * @param own_h 0 for a gather, which must not read the h of the cached particles
  * (their cell's ghost may be changing it): they are kept if within reach + grow
+ * @param act bins pair leaves: the other side's active box (runner_active_box) and
+ * its reach @p act_reach, or NULL: an inactive particle meets only active ones, so
+ * one beyond it is left out (it would add to no kept sum; the order is unchanged)
  */
 static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
                                  const struct cell *cell, const struct cell *other,
-                                 double reach, double grow, int own_h) {
+                                 double reach, double grow, int own_h,
+                                 const struct cell *act, double act_reach) {
   const struct part *parts = e->s.parts + cell->offset;
   const double gamma = e->kernel.gamma;
   int n = 0, nact = 0;
@@ -42,6 +46,11 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
     const double H = own_h ? gamma * p->h : 0.0;
     if (other != NULL &&
         !cell_within(cell_point_dist2(&e->s.geom, other, p->x), fmax(H, reach) + grow))
+      continue;
+    const int active = engine_part_active(e, p);
+    if (act != NULL && !active &&
+        (act_reach < 0.0 ||
+         !cell_within(cell_point_dist2(&e->s.geom, act, p->x), fmax(H, act_reach))))
       continue;
     c->idx[n] = (int)cell->offset + i;
     c->x[n] = p->x[0];
@@ -53,8 +62,8 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
     c->m[n] = p->m;
     c->H2[n] = H * H;
     c->Hinv[n] = own_h ? 1.0 / H : 0.0;
-    c->active[n] = engine_part_active(e, p);
-    if (c->active[n]) c->act[nact++] = n;
+    c->active[n] = active;
+    if (active) c->act[nact++] = n;
     runner_density_zero(&c->dacc[n]);
     n++;
   }
@@ -82,7 +91,7 @@ static void runner_doself_density_leaf(struct runner *r, const struct cell *cell
   const struct kernel *k = &e->kernel;
   const struct cell_geom *g = &e->s.geom;
   struct cache *c = &r->ci;
-  runner_cache_density(e, c, cell, NULL, 0.0, 0.0, 1);
+  runner_cache_density(e, c, cell, NULL, 0.0, 0.0, 1, NULL, 0.0);
   /* Only pairs with an active particle count (every pair in global mode). An inactive
    * a meets only the active b > a (from c->act, q the first of them): the pairs are
    * visited in the same order as by the full double loop, so every sum that is kept
@@ -112,9 +121,21 @@ static void runner_dopair_density_leaf(struct runner *r, const struct cell *ci,
   const struct cell_geom *g = &e->s.geom;
   const double gamma = k->gamma;
   struct cache *a = &r->ci, *b = &r->cj;
-  runner_cache_density(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, 1);
+  /* Bins: each side keeps only the inactive particles near the other's active ones. */
+  struct cell act_i, act_j;
+  double reach_i = 0.0, reach_j = 0.0;
+  const struct cell *act_ci = NULL, *act_cj = NULL;
+  if (e->bins) {
+    runner_active_box(e, ci, &act_i, &reach_i);
+    runner_active_box(e, cj, &act_j, &reach_j);
+    act_ci = &act_i;
+    act_cj = &act_j;
+  }
+  runner_cache_density(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, 1,
+                       act_cj, reach_j);
   if (a->n == 0) return;
-  runner_cache_density(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, 1);
+  runner_cache_density(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, 1,
+                       act_ci, reach_i);
   if (b->n == 0) return;
   /* Only pairs with an active particle count: an inactive i meets only b's active j
    * (b->act), in the same order as the full double loop (see the self loop). */
@@ -162,7 +183,7 @@ static void runner_gather_density_rec(struct runner *r, const struct cell *tc, i
   const struct cell_geom *g = &e->s.geom;
   struct cache *c = &r->cj;
   /* Only j within H_max of tc's box (grown by its drift) can be anyone's neighbour. */
-  runner_cache_density(e, c, b, tc, H_max + tc->dx_max, 0.0, 0);
+  runner_cache_density(e, c, b, tc, H_max + tc->dx_max, 0.0, 0, NULL, 0.0);
   if (c->n == 0) return;
   for (int l = 0; l < n; l++) {
     struct part *pi = &e->s.parts[list[l]];

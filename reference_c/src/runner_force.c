@@ -35,10 +35,14 @@ static inline void runner_force_ngb_bin(struct force_acc *a, int b) {
 /**
  * @brief Copy the particles of @p cell that may interact with box @p other (within
  * max(own H, @p reach) + @p grow of it; all if other is NULL) into @p c.
+ * @param act bins pair leaves: the other side's active box (runner_active_box) and
+ * its reach @p act_reach, or NULL: an inactive particle meets only active ones, so
+ * one beyond it is left out. It would interact with nothing, so the other sums and
+ * their order are unchanged.
  */
 static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
                                const struct cell *cell, const struct cell *other, double reach,
-                               double grow) {
+                               double grow, const struct cell *act, double act_reach) {
   const struct part *parts = e->s.parts + cell->offset;
   const struct kernel *k = &e->kernel;
   int n = 0, nact = 0;
@@ -47,6 +51,11 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
     const double H = k->gamma * p->h;
     if (other != NULL &&
         !cell_within(cell_point_dist2(&e->s.geom, other, p->x), fmax(H, reach) + grow))
+      continue;
+    const int active = engine_part_active(e, p);
+    if (act != NULL && !active &&
+        (act_reach < 0.0 ||
+         !cell_within(cell_point_dist2(&e->s.geom, act, p->x), fmax(H, act_reach))))
       continue;
     c->idx[n] = (int)cell->offset + i;
     c->x[n] = p->x[0];
@@ -57,7 +66,7 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
     c->vz[n] = p->v_pred[2];
     c->H2[n] = H * H;
     c->bin[n] = p->time_bin;
-    c->active[n] = engine_part_active(e, p);
+    c->active[n] = active;
     if (c->active[n]) c->act[nact++] = n;
     iact_force_in(k, p, &c->fin[n]);
     runner_force_acc_zero(&c->facc[n]);
@@ -86,7 +95,7 @@ static inline void runner_force_pair(const struct kernel *k, const struct cell_g
 static void runner_doself_force_leaf(struct runner *r, const struct cell *cell) {
   const struct refsph_engine *e = r->e;
   struct cache *c = &r->ci;
-  runner_cache_force(e, c, cell, NULL, 0.0, 0.0);
+  runner_cache_force(e, c, cell, NULL, 0.0, 0.0, NULL, 0.0);
   /* Only pairs with an active particle count (every pair in global mode): an inactive
    * i meets only the active j > i (c->act from q), in the order of the full double
    * loop, so the kept sums round the same; O(active x count) work. */
@@ -113,9 +122,21 @@ static void runner_dopair_force_leaf(struct runner *r, const struct cell *ci,
   const struct refsph_engine *e = r->e;
   const double gamma = e->kernel.gamma;
   struct cache *a = &r->ci, *b = &r->cj;
-  runner_cache_force(e, a, ci, cj, gamma * cj->h_max, cj->dx_max);
+  /* Bins: each side keeps only the inactive particles near the other's active ones. */
+  struct cell act_i, act_j;
+  double reach_i = 0.0, reach_j = 0.0;
+  const struct cell *act_ci = NULL, *act_cj = NULL;
+  if (e->bins) {
+    runner_active_box(e, ci, &act_i, &reach_i);
+    runner_active_box(e, cj, &act_j, &reach_j);
+    act_ci = &act_i;
+    act_cj = &act_j;
+  }
+  runner_cache_force(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, act_cj,
+                     reach_j);
   if (a->n == 0) return;
-  runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max);
+  runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, act_ci,
+                     reach_i);
   if (b->n == 0) return;
   /* An inactive i meets only b's active j (b->act), in the full loop's order. */
   if (a->nact == 0 && b->nact == 0) return;
@@ -166,7 +187,7 @@ static void runner_gather_force_rec(struct runner *r, const struct cell *tc,
     return;
   }
   struct cache *c = &r->cj;
-  runner_cache_force(e, c, b, box, k->gamma * box->h_max, box->dx_max);
+  runner_cache_force(e, c, b, box, k->gamma * box->h_max, box->dx_max, NULL, 0.0);
   if (c->n == 0) return;
   const double H_b = k->gamma * b->h_max;
   for (int l = 0; l < tc->count; l++) {

@@ -60,8 +60,16 @@ static int runner_mark_rec(struct refsph_engine *e, int c) {
   if (cell->split) {
     for (int k = 0; k < cell->nprogeny; k++) n += runner_mark_rec(e, cell->progeny[k]);
   } else {
+    /* Also the bounds of the active positions, which prune the pair leaves' caches. */
     const struct part *p = e->s.parts + cell->offset;
-    for (int i = 0; i < cell->count; i++) n += engine_part_active(e, &p[i]);
+    for (int i = 0; i < cell->count; i++) {
+      if (!engine_part_active(e, &p[i])) continue;
+      for (int a = 0; a < 3; a++) {
+        cell->act_lo[a] = n ? fmin(cell->act_lo[a], p[i].x[a]) : p[i].x[a];
+        cell->act_hi[a] = n ? fmax(cell->act_hi[a], p[i].x[a]) : p[i].x[a];
+      }
+      n++;
+    }
   }
   cell->nactive = n;
   return n;
