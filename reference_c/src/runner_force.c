@@ -35,18 +35,27 @@ static inline void runner_force_ngb_bin(struct force_acc *a, int b) {
 /**
  * @brief Copy the particles of @p cell that may interact with box @p other (within
  * max(own H, @p reach) + @p grow of it; all if other is NULL) into @p c.
+ * @param act bins pair leaves: the other side's active box (runner_active_box) and
+ * its reach @p act_reach, or NULL: an inactive particle meets only active ones, so
+ * one beyond it is left out. It would interact with nothing, so the other sums and
+ * their order are unchanged.
  */
 static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
                                const struct cell *cell, const struct cell *other, double reach,
-                               double grow) {
+                               double grow, const struct cell *act, double act_reach) {
   const struct part *parts = e->s.parts + cell->offset;
   const struct kernel *k = &e->kernel;
-  int n = 0;
+  int n = 0, nact = 0;
   for (int i = 0; i < cell->count; i++) {
     const struct part *p = &parts[i];
     const double H = k->gamma * p->h;
     if (other != NULL &&
         !cell_within(cell_point_dist2(&e->s.geom, other, p->x), fmax(H, reach) + grow))
+      continue;
+    const int active = engine_part_active(e, p);
+    if (act != NULL && !active &&
+        (act_reach < 0.0 ||
+         !cell_within(cell_point_dist2(&e->s.geom, act, p->x), fmax(H, act_reach))))
       continue;
     c->idx[n] = (int)cell->offset + i;
     c->x[n] = p->x[0];
@@ -57,19 +66,20 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
     c->vz[n] = p->v_pred[2];
     c->H2[n] = H * H;
     c->bin[n] = p->time_bin;
-    c->active[n] = engine_part_active(e, p);
+    c->active[n] = active;
+    if (c->active[n]) c->act[nact++] = n;
     iact_force_in(k, p, &c->fin[n]);
     runner_force_acc_zero(&c->facc[n]);
     n++;
   }
   c->n = n;
+  c->nact = nact;
 }
 
 /** @brief One cached pair of particles: the symmetric force if they interact. */
 static inline void runner_force_pair(const struct kernel *k, const struct cell_geom *g,
                                      struct cache *a, int i, struct cache *b, int j,
                                      struct force_acc *ai) {
-  if (!a->active[i] && !b->active[j]) return; /* neither takes its sums */
   const double dx[3] = {cell_wrap(a->x[i] - b->x[j], g->box[0], g->half[0]),
                         cell_wrap(a->y[i] - b->y[j], g->box[1], g->half[1]),
                         cell_wrap(a->z[i] - b->z[j], g->box[2], g->half[2])};
@@ -85,10 +95,20 @@ static inline void runner_force_pair(const struct kernel *k, const struct cell_g
 static void runner_doself_force_leaf(struct runner *r, const struct cell *cell) {
   const struct refsph_engine *e = r->e;
   struct cache *c = &r->ci;
-  runner_cache_force(e, c, cell, NULL, 0.0, 0.0);
+  runner_cache_force(e, c, cell, NULL, 0.0, 0.0, NULL, 0.0);
+  /* Only pairs with an active particle count (every pair in global mode): an inactive
+   * i meets only the active j > i (c->act from q), in the order of the full double
+   * loop, so the kept sums round the same; O(active x count) work. */
+  int q = 0;
   for (int i = 0; i < c->n; i++) {
     struct force_acc acc = c->facc[i];
-    for (int j = i + 1; j < c->n; j++) runner_force_pair(&e->kernel, &e->s.geom, c, i, c, j, &acc);
+    while (q < c->nact && c->act[q] <= i) q++;
+    if (c->active[i]) {
+      for (int j = i + 1; j < c->n; j++) runner_force_pair(&e->kernel, &e->s.geom, c, i, c, j, &acc);
+    } else {
+      for (int l = q; l < c->nact; l++)
+        runner_force_pair(&e->kernel, &e->s.geom, c, i, c, c->act[l], &acc);
+    }
     c->facc[i] = acc;
   }
   /* Only active particles take their sums (all in global mode): no reaction on others. */
@@ -102,13 +122,32 @@ static void runner_dopair_force_leaf(struct runner *r, const struct cell *ci,
   const struct refsph_engine *e = r->e;
   const double gamma = e->kernel.gamma;
   struct cache *a = &r->ci, *b = &r->cj;
-  runner_cache_force(e, a, ci, cj, gamma * cj->h_max, cj->dx_max);
+  /* Bins: each side keeps only the inactive particles near the other's active ones. */
+  struct cell act_i, act_j;
+  double reach_i = 0.0, reach_j = 0.0;
+  const struct cell *act_ci = NULL, *act_cj = NULL;
+  if (e->bins) {
+    runner_active_box(e, ci, &act_i, &reach_i);
+    runner_active_box(e, cj, &act_j, &reach_j);
+    act_ci = &act_i;
+    act_cj = &act_j;
+  }
+  runner_cache_force(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, act_cj,
+                     reach_j);
   if (a->n == 0) return;
-  runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max);
+  runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, act_ci,
+                     reach_i);
   if (b->n == 0) return;
+  /* An inactive i meets only b's active j (b->act), in the full loop's order. */
+  if (a->nact == 0 && b->nact == 0) return;
   for (int i = 0; i < a->n; i++) {
     struct force_acc acc = a->facc[i];
-    for (int j = 0; j < b->n; j++) runner_force_pair(&e->kernel, &e->s.geom, a, i, b, j, &acc);
+    if (a->active[i]) {
+      for (int j = 0; j < b->n; j++) runner_force_pair(&e->kernel, &e->s.geom, a, i, b, j, &acc);
+    } else {
+      for (int l = 0; l < b->nact; l++)
+        runner_force_pair(&e->kernel, &e->s.geom, a, i, b, b->act[l], &acc);
+    }
     a->facc[i] = acc;
   }
   for (int i = 0; i < a->n; i++)
@@ -148,7 +187,7 @@ static void runner_gather_force_rec(struct runner *r, const struct cell *tc,
     return;
   }
   struct cache *c = &r->cj;
-  runner_cache_force(e, c, b, box, k->gamma * box->h_max, box->dx_max);
+  runner_cache_force(e, c, b, box, k->gamma * box->h_max, box->dx_max, NULL, 0.0);
   if (c->n == 0) return;
   const double H_b = k->gamma * b->h_max;
   for (int l = 0; l < tc->count; l++) {

@@ -60,8 +60,16 @@ static int runner_mark_rec(struct refsph_engine *e, int c) {
   if (cell->split) {
     for (int k = 0; k < cell->nprogeny; k++) n += runner_mark_rec(e, cell->progeny[k]);
   } else {
+    /* Also the bounds of the active positions, which prune the pair leaves' caches. */
     const struct part *p = e->s.parts + cell->offset;
-    for (int i = 0; i < cell->count; i++) n += engine_part_active(e, &p[i]);
+    for (int i = 0; i < cell->count; i++) {
+      if (!engine_part_active(e, &p[i])) continue;
+      for (int a = 0; a < 3; a++) {
+        cell->act_lo[a] = n ? fmin(cell->act_lo[a], p[i].x[a]) : p[i].x[a];
+        cell->act_hi[a] = n ? fmax(cell->act_hi[a], p[i].x[a]) : p[i].x[a];
+      }
+      n++;
+    }
   }
   cell->nactive = n;
   return n;
@@ -245,14 +253,15 @@ void runner_do_wake_kick1(struct refsph_engine *e, struct runner_bins_result *ou
 static void runner_next_tick_mapper(void *chunk, size_t count, void *extra) {
   struct runner_bins_ctx *ctx = extra;
   const struct part *p = chunk;
-  int64_t next = INT64_MAX;
+  int bin_min = TIMELINE_NO_BIN;
   int64_t local[REFSPH_NUM_BINS] = {0};
   for (size_t i = 0; i < count; i++) {
-    const int64_t end = next_end(ctx->n, p[i].time_bin);
-    if (end < next) next = end;
+    if (p[i].time_bin < bin_min) bin_min = p[i].time_bin;
     local[p[i].time_bin]++;
   }
-  runner_atomic_min64(&ctx->next, next);
+  /* next_end(n, b) does not decrease with b (bin 0 gives n itself): the smallest end
+   * is that of the smallest bin, one division per chunk instead of one per particle. */
+  if (count > 0) runner_atomic_min64(&ctx->next, next_end(ctx->n, bin_min));
   if (ctx->bins != NULL)
     for (int b = 0; b < REFSPH_NUM_BINS; b++)
       if (local[b]) atomic_fetch_add_explicit(&ctx->bins[b], local[b], memory_order_relaxed);
