@@ -425,12 +425,11 @@ class _CStepper:
             tb, te = self.engine.timeline
             dt = float(tick - prev) * float(timeline.time_base(tb, te))
             self.prev_step_tick = tick
-            # The bins from the ticks of this step and the last (as the oracle's log):
-            # an output drift in between does not count.
-            row = StepLogRow(len(self.log) + 1, self.t, dt,
-                             int(timeline.max_active_bin(tick - prev)),
-                             int(timeline.max_active_bin(tick)), int(st["nactive"]),
-                             int(st["nwoken"]))
+            # The engine's bins of the step: from this step's tick and the last step's
+            # (an output drift in between does not count; after a restart the engine
+            # finds the last step's tick from the bins, as timeline.last_step_tick).
+            row = StepLogRow(len(self.log) + 1, self.t, dt, int(st["bin_min"]),
+                             int(st["bin_max"]), int(st["nactive"]), int(st["nwoken"]))
         else:
             row = StepLogRow(len(self.log) + 1, self.t, float(size), 0, 0, self.engine.n, 0)
         self.log.append(row)

@@ -138,6 +138,17 @@ int refsph_engine_set_timeline(struct refsph_engine *e, double time_begin, doubl
     /* The global integrator keeps its own time (refsph_engine_set_time). */
     e->t = time_begin + (double)tick * tau;
     e->max_active = max_active_bin(tick);
+    /* The last step's tick (the statistics' bin_min): the latest start of a particle's
+     * current step, D floor(tick / D); an output drift since then does not count. Bin 0
+     * (no step yet) leaves it at tick. Serial: set_timeline is called once per run. */
+    int64_t last = -1;
+    for (size_t i = 0; i < e->s.nparts; i++) {
+      const int b = e->s.parts[i].time_bin;
+      if (b <= 0) continue;
+      const int64_t d = bin_step(b), start = d * (tick / d);
+      if (start > last) last = start;
+    }
+    if (last >= 0) e->tick_step = last;
   }
   return REFSPH_OK;
 }
