@@ -387,19 +387,32 @@ FREE_RUN_RECORD_VALUES = 4_000_000
 
 
 def _free_run(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar):
-    """Two trajectories, each engine with its own step; compare after every step.
+    """Two trajectories, each engine with its own step; compare after every step."""
+    end = np.inf if t_end is None else float(t_end)
 
-    The oracle runs in jitted chunks of steps (`driver.run` with ``record``),
-    which hand back every step's fields; the C engine then takes those steps one
-    by one, each compared with the oracle's record of the same step.
+    def c_step():
+        if eng.time < end:
+            _c_step(eng, float(dt) if dt is not None else eng.dt, end)
+
+    _compare_trajectories(report, oracle, eng, params, box, rtol, bar, COMPARED_FIELDS,
+                          _worst, c_step, end=end, dt=dt, max_steps=max_steps)
+
+
+def _compare_trajectories(report, oracle, eng, params, box, rtol, bar, compared, worst,
+                          c_step, end, finish=None, **run_kwargs):
+    """Run a free comparison: the oracle in jitted chunks, the C engine step by step.
+
+    The oracle runs with `driver.run` and ``record``, which hands back every step's
+    fields; after each the C engine takes its own step (``c_step()``) and the two
+    are compared (``compared`` fields, ``worst`` picks the failing one). At the end
+    (after ``finish()``) the final densities must lie within `FREE_RUN_L1`.
     """
     from jaxsph import driver
 
     ids = np.asarray(oracle.id)
-    fields = tuple(f for f in COMPARED_FIELDS if f != "dt") + ("dt",)
+    fields = tuple(f for f in compared if f != "dt") + ("dt",)
     per_step = sum(int(np.prod(np.shape(getattr(oracle, f)))) for f in fields)
     chunk = int(np.clip(FREE_RUN_RECORD_VALUES // max(per_step, 1), 1, 64))
-    end = np.inf if t_end is None else float(t_end)
     k = 0
 
     def compare_chunk(_state, info):
@@ -407,13 +420,12 @@ def _free_run(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar)
         rec = info.records
         for j in range(rec["t"].shape[0]):
             k += 1
-            if eng.time < end:
-                _c_step(eng, float(dt) if dt is not None else eng.dt, end)
+            c_step()
             ref = {f: rec[f][j] for f in fields}
             ref["id"] = ids
-            diffs = compare_states(ref, eng.fields(), fields=COMPARED_FIELDS, box=box,
+            diffs = compare_states(ref, eng.fields(), fields=compared, box=box,
                                    dim=params.dim)
-            bad = _worst(diffs, rtol)
+            bad = worst(diffs, rtol)
             report.steps.append(StepRecord(k, float(rec["t"][j]), float(rec["step_dt"][j]),
                                            diffs, bad is None))
             if bar is not None:
@@ -421,8 +433,10 @@ def _free_run(report, oracle, eng, params, box, dt, t_end, max_steps, rtol, bar)
             if bad is not None and report.first_divergence is None:
                 report.first_divergence = {"step": k, **bad.as_dict()}
 
-    oracle, _ = driver.run(oracle, params, end, callback=compare_chunk, dt=dt,
-                           max_steps=max_steps, chunk_steps=chunk, record=fields)
+    oracle, _ = driver.run(oracle, params, end, callback=compare_chunk, chunk_steps=chunk,
+                           record=fields, **run_kwargs)
+    if finish is not None:
+        finish(k)
     report.final_l1_rho = _relative_l1(oracle.to_numpy()["rho"], eng.get("rho"))
     finite = all(np.all(np.isfinite(eng.get(f))) for f in ("x", "v", "u", "rho"))
     if not finite or not report.final_l1_rho <= FREE_RUN_L1:
@@ -575,44 +589,17 @@ def localise_bins(phases, params, engine, rtol: float) -> dict | None:
 
 
 def _free_run_bins(report, oracle, eng, params, box, grid, end, max_steps, rtol, bar):
-    """Two trajectories with bins; compare after every step (the oracle in chunks)."""
-    from jaxsph import driver
-
-    ids = np.asarray(oracle.id)
-    fields = tuple(f for f in COMPARED_FIELDS_BINS if f != "dt") + ("dt",)
-    per_step = sum(int(np.prod(np.shape(getattr(oracle, f)))) for f in fields)
-    chunk = int(np.clip(FREE_RUN_RECORD_VALUES // max(per_step, 1), 1, 64))
+    """Two trajectories with bins; compare after every step (`_compare_trajectories`)."""
     n_out = _n_out(oracle, end)
-    k = 0
 
-    def compare_chunk(_state, info):
-        nonlocal k
-        rec = info.records
-        for j in range(rec["t"].shape[0]):
-            k += 1
-            if eng.next_tick <= n_out:
-                eng.step()
-            ref = {f: rec[f][j] for f in fields}
-            ref["id"] = ids
-            diffs = compare_states(ref, eng.fields(), fields=COMPARED_FIELDS_BINS, box=box,
-                                   dim=params.dim)
-            bad = _worst_bins(diffs, rtol)
-            report.steps.append(StepRecord(k, float(rec["t"][j]), float(rec["step_dt"][j]),
-                                           diffs, bad is None))
-            if bar is not None:
-                bar.update(1)
-            if bad is not None and report.first_divergence is None:
-                report.first_divergence = {"step": k, **bad.as_dict()}
+    def c_step():
+        if eng.next_tick <= n_out:
+            eng.step()
 
-    oracle, _ = driver.run(oracle, params, end, callback=compare_chunk, max_steps=max_steps,
-                           chunk_steps=chunk, record=fields, grid=grid)
-    if eng.tick < n_out and k < max_steps:
-        eng.drift_to(n_out)
-    report.final_l1_rho = _relative_l1(oracle.to_numpy()["rho"], eng.get("rho"))
-    finite = all(np.all(np.isfinite(eng.get(f))) for f in ("x", "v", "u", "rho"))
-    if not finite or not report.final_l1_rho <= FREE_RUN_L1:
-        report.failure = {"step": k, "field": "rho", "id": -1, "max_rel":
-                          report.final_l1_rho, "a": np.nan, "b": np.nan,
-                          "reason": f"final relative L1 distance of rho "
-                                    f"{report.final_l1_rho:.3e} > {FREE_RUN_L1:g}"
-                          if finite else "non-finite fields in the C engine"}
+    def finish(k):      # the output drift of the end time, as the oracle's run does
+        if eng.tick < n_out and k < max_steps:
+            eng.drift_to(n_out)
+
+    _compare_trajectories(report, oracle, eng, params, box, rtol, bar, COMPARED_FIELDS_BINS,
+                          _worst_bins, c_step, end=end, finish=finish, max_steps=max_steps,
+                          grid=grid)

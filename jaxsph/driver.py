@@ -29,7 +29,7 @@ import numpy as np
 
 from jaxsph import capacities, checks
 from jaxsph.compilation import release_compiled_programs, sized_jit
-from jaxsph.oracle import bins, cells, integrate, kernels, timeline
+from jaxsph.oracle import bins, cells, integrate, kernels
 from jaxsph.oracle.integrate import (
     CAPACITY_ERRORS,
     OVERFLOW_ERRORS,
@@ -365,6 +365,26 @@ def _clamped_step(state: State, params: Params, t_end, dt, grid: cells.CellGrid)
 _clamped_step_jit = sized_jit(_clamped_step, static_argnames=("grid",))
 
 
+def _record_buffers(state: State, chunk_steps: int, record, extra: dict) -> dict:
+    """Per-step record buffers of a chunk: the ``record`` fields and ``extra`` scalars."""
+    rec = {f: jnp.zeros((chunk_steps,) + jnp.shape(getattr(state, f)),
+                        jnp.result_type(getattr(state, f))) for f in record}
+    rec.update({f: jnp.zeros((chunk_steps,), dtype) for f, dtype in extra.items()})
+    return rec
+
+
+def _taken_and_recorded(carry, new, d, row):
+    """Return a chunk's loop state after one step: recorded at row k, taken if it succeeded."""
+    st, dg, k, rec = carry
+    rec = {f: buf.at[k].set(row[f]) for f, buf in rec.items()}
+    ok = d.error == 0
+    return taken_if(ok, new, st), dg.merge(d), k + ok.astype(jnp.int32), rec
+
+
+#: The scalars every global chunk records per step (besides the ``record`` fields).
+_CHUNK_SCALARS = {"t": jnp.float64, "step_dt": jnp.float64}
+
+
 @sized_jit(static_argnames=("grid", "chunk_steps", "record"))
 def _run_chunk(state, params, t_end, dt, max_steps, grid, chunk_steps, record=()):
     """Up to ``min(chunk_steps, max_steps)`` steps, the last one clamped to t_end.
@@ -384,17 +404,11 @@ def _run_chunk(state, params, t_end, dt, max_steps, grid, chunk_steps, record=()
         return (k < chunk_steps) & (k < max_steps) & (st.t < t_end) & (dg.error == 0)
 
     def body(carry):
-        st, dg, k, rec = carry
-        new, d, size = _clamped_step(st, params, t_end, dt, grid)
+        new, d, size = _clamped_step(carry[0], params, t_end, dt, grid)
         row = {**{f: getattr(new, f) for f in record}, "t": new.t, "step_dt": size}
-        rec = {f: buf.at[k].set(row[f]) for f, buf in rec.items()}
-        ok = d.error == 0
-        new = taken_if(ok, new, st)
-        return new, dg.merge(d), k + ok.astype(jnp.int32), rec
+        return _taken_and_recorded(carry, new, d, row)
 
-    rec = {f: jnp.zeros((chunk_steps,) + jnp.shape(getattr(state, f)),
-                        jnp.result_type(getattr(state, f))) for f in record}
-    rec["t"] = rec["step_dt"] = jnp.zeros((chunk_steps,), jnp.float64)
+    rec = _record_buffers(state, chunk_steps, record, _CHUNK_SCALARS)
     init = (state, StepDiag.zero(state.x.shape[0], grid.n_levels), jnp.asarray(0, jnp.int32),
             rec)
     return jax.lax.while_loop(cond, body, init)
@@ -555,13 +569,13 @@ class StepLogRow(NamedTuple):
     wakeups: int
 
     def line(self) -> str:
-        """The row as the log file writes it (the C engine's format)."""
+        """Return the row as the log file writes it (the C engine's format)."""
         return (f"{self.step:d} {self.time!r} {self.dt!r} {self.bin_min:d} {self.bin_max:d} "
                 f"{self.updates:d} {self.wakeups:d}")
 
 
 def step_log_header() -> str:
-    """The first line of a step log."""
+    """Return the first line of a step log."""
     return "# " + " ".join(STEP_LOG_COLUMNS)
 
 
@@ -662,182 +676,15 @@ def run(state: State, params: Params, t_end: float = np.inf, *, max_steps: int |
                           log=log)
 
 
-# ---------------------------------------------------------------------------
-# Runs with time bins (docs/timebins.md)
+# The driver of runs with time bins lives beside this one (`jaxsph.bins_driver`); its
+# entry points are this module's too.
+from jaxsph.bins_driver import (  # noqa: E402  (it imports the names above)
+    _run_bins,
+    bins_step_phases,
+    has_time_line,
+    start_bins,
+)
 
-start_up_jit = sized_jit(bins.start_up, static_argnames=("grid",))
-bins_step_jit = sized_jit(bins.step, static_argnames=("grid",))
-drift_to_jit = sized_jit(bins.drift_to)
-
-
-def _bins_step_phases(state, params, grid):
-    return bins.step_phases(state, params, grid)[0].kick2
-
-
-_bins_failed_jit = sized_jit(_bins_step_phases, static_argnames=("grid",))
-_bins_phases_jit = sized_jit(bins.step_phases, static_argnames=("grid",))
-
-
-def bins_step_phases(state: State, params: Params, grid: cells.CellGrid | None = None):
-    """One step with bins at the next tick, with the state after each phase (host driver).
-
-    Returns
-    -------
-    phases : bins.BinPhases
-    info : bins.BinInfo
-    grid : cells.CellGrid
-        The capacities that worked (reallocated on an overflow).
-    """
-    box = {}
-
-    def call(g):
-        ph, diag, info, _ = _bins_phases_jit(state, params, g)
-        box.update(ph=ph, info=info)
-        return ph.timestep.replace(error=ph.timestep.error | diag.error), diag
-
-    _, _, grid = drive(call, state, params, grid)
-    return box["ph"], box["info"], grid
-
-
-def has_time_line(state: State) -> bool:
-    """Whether the state carries a time line and its bins (a run with bins has begun)."""
-    tb, te = float(_host(state.time_begin)), float(_host(state.time_end))
-    return bool(np.isfinite(tb) and np.isfinite(te) and np.all(_host(state.time_bin) > 0))
-
-
-def start_bins(state: State, params: Params, t_end: float,
-               grid: cells.CellGrid | None = None) -> tuple[State, cells.CellGrid]:
-    """Lay the time line ``[state.t, t_end]`` and run the start-up (``timebins.md`` §6).
-
-    Returns
-    -------
-    state : State
-        At tick 0 with every particle in its first bin, kick1 applied.
-    grid : cells.CellGrid
-        The capacities used.
-    """
-    t0 = float(_host(state.t))
-    if not (np.isfinite(t_end) and t_end > t0):
-        raise checks.InputError(f"t_end is {checks.fmt(t_end)}: time bins need a finite end "
-                                f"time after the start {checks.fmt(t0)} (it fixes the time "
-                                "line)", field="t_end")
-    check_input(state, params, values=True)
-    state = state.replace(error=jnp.zeros_like(state.error),
-                          time_begin=jnp.asarray(t0, jnp.float64),
-                          time_end=jnp.asarray(t_end, jnp.float64))
-    new, _diag, grid = drive(lambda g: start_up_jit(state, params, g)[:2], state, params, grid)
-    return new, grid
-
-
-@sized_jit(static_argnames=("grid", "chunk_steps", "record"))
-def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=()):
-    """Up to ``min(chunk_steps, max_steps)`` steps with bins while the next tick <= n_out.
-
-    As `_run_chunk`: stops before the first step whose error bits are set. Records
-    per step ``t``, ``step_dt``, the ticks and the active and woken counts (the step
-    log), and the ``record`` fields.
-    """
-    def cond(carry):
-        st, dg, k, _ = carry
-        return ((k < chunk_steps) & (k < max_steps) & (dg.error == 0) &
-                (timeline.next_tick(st.tick, st.time_bin) <= n_out))
-
-    def body(carry):
-        st, dg, k, rec = carry
-        new, d, info = bins.step(st, params, grid)
-        row = {**{f: getattr(new, f) for f in record}, "t": new.t,
-               "step_dt": new.t - st.t, "tick": info.tick,
-               "updates": info.updates, "wakeups": info.wakeups}
-        rec = {f: buf.at[k].set(row[f]) for f, buf in rec.items()}
-        ok = d.error == 0
-        new = taken_if(ok, new, st)
-        return new, dg.merge(d), k + ok.astype(jnp.int32), rec
-
-    rec = {f: jnp.zeros((chunk_steps,) + jnp.shape(getattr(state, f)),
-                        jnp.result_type(getattr(state, f))) for f in record}
-    rec["t"] = rec["step_dt"] = jnp.zeros((chunk_steps,), jnp.float64)
-    rec["tick"] = jnp.zeros((chunk_steps,), jnp.int64)
-    rec["updates"] = rec["wakeups"] = jnp.zeros((chunk_steps,), jnp.int32)
-    init = (state, StepDiag.zero(state.x.shape[0], grid.n_levels), jnp.asarray(0, jnp.int32),
-            rec)
-    return jax.lax.while_loop(cond, body, init)
-
-
-def _log_rows(rec: dict, k: int, first: int, prev_step_tick: int, tau: float) -> list:
-    """Step-log rows of a chunk's first ``k`` recorded steps, numbered from ``first``.
-
-    ``dt`` and ``bin_min`` are measured from the previous *step's* tick (an output
-    drift in between does not count), as SWIFT's ``timesteps.txt``.
-    """
-    r = {f: np.asarray(rec[f])[:k] for f in ("t", "tick", "updates", "wakeups")}
-    prev = np.concatenate([[prev_step_tick], r["tick"][:-1]]).astype(np.int64)
-    lo = np.asarray(_host(timeline.max_active_bin(r["tick"] - prev)))
-    hi = np.asarray(_host(timeline.max_active_bin(r["tick"])))
-    dts = (r["tick"] - prev).astype(np.float64) * tau
-    return [StepLogRow(first + j, float(r["t"][j]), float(dts[j]), int(lo[j]), int(hi[j]),
-                       int(r["updates"][j]), int(r["wakeups"][j])) for j in range(k)]
-
-
-def _run_bins(state: State, params: Params, t_end: float, *, max_steps, callback, grid,
-              chunk_steps, record):
-    """`run` with time bins: start-up if needed, steps up to the tick of t_end, output drift.
-
-    A state without a time line gets ``[state.t, t_end]`` and the start-up; one
-    with a time line continues on it (t_end, inf: its end). The run stops after
-    the last step whose tick is <= the tick of t_end (``timebins.md`` §7) and
-    drifts every particle to that tick, unless ``max_steps`` stopped it first.
-    """
-    record = tuple(record)
-    if not has_time_line(state):
-        state, grid = start_bins(state, params, t_end, grid)
-    te = float(_host(state.time_end))
-    if not np.isfinite(t_end):
-        t_end = te
-    if t_end > te:
-        raise checks.InputError(f"t_end is {checks.fmt(t_end)}, beyond the end of the state's "
-                                f"time line ({checks.fmt(te)})", field="t_end")
-    n_out = timeline.output_tick(jnp.float64(t_end), state.time_begin, state.time_end)
-    if int(_host(n_out)) < int(_host(state.tick)):
-        raise checks.InputError(f"t_end is {checks.fmt(t_end)}, before the state's time "
-                                f"{checks.fmt(float(_host(state.t)))}", field="t_end")
-    limit = np.iinfo(np.int32).max if max_steps is None else int(max_steps)
-    steps, redos, tries, log = 0, 0, 0, []
-    stopped = False
-    prev_step_tick = int(_host(timeline.last_step_tick(state.tick, state.time_bin)))
-    tau = float(_host(bins.tau_of(state)))
-    while steps < limit and int(_host(timeline.next_tick(state.tick, state.time_bin))) <= \
-            int(_host(n_out)):
-        if grid is None:
-            grid = allocate(state, params)
-        new, diag, k, rec = _run_bins_chunk(state, params, n_out,
-                                            jnp.asarray(limit - steps, jnp.int32), grid,
-                                            int(chunk_steps), record)
-        k = int(k)
-        err = int(_host(diag.error))
-        if err:
-            tries = 1 if k else tries + 1
-            if not repairable(err, diag, grid, params) or tries > MAX_REDO:
-                failed = _bins_failed_jit(new, params, grid)
-                check_errors(failed.replace(error=failed.error | diag.error), diag, params)
-            redos += 1
-            grid = allocate(new, params, previous=grid, diag=diag)
-            release_compiled_programs()
-        else:
-            tries = 0
-        state = new
-        log += _log_rows(rec, k, steps + 1, prev_step_tick, tau)
-        if k:
-            prev_step_tick = int(np.asarray(rec["tick"])[k - 1])
-        steps += k
-        if callback is not None and k:
-            records = {f: np.asarray(a)[:k] for f, a in rec.items()} if record else None
-            info = RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
-                           records=records, log=log,
-                           bin_histogram=np.asarray(bins.bin_histogram(state.time_bin)))
-            if callback(state, info) is False:
-                stopped = True
-                break
-    if not stopped and steps < limit and int(_host(state.tick)) < int(_host(n_out)):
-        state = drift_to_jit(state, params, n_out)
-    return state, RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
-                          log=log, bin_histogram=np.asarray(bins.bin_histogram(state.time_bin)))
+__all__ = ["RunInfo", "StepLogRow", "allocate", "bins_step_phases", "check_errors",
+           "check_input", "drive", "evolve", "has_time_line", "initialise", "repairable",
+           "run", "start_bins", "step", "step_log_header", "_run_bins"]

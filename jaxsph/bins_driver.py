@@ -1,0 +1,207 @@
+"""The oracle's host driver for runs with time bins (``docs/timebins.md``).
+
+`jaxsph.driver.run` hands a run with ``integrator = bins`` to `_run_bins`: lay the
+time line and run the start-up (`start_bins`), take jitted chunks of steps up to
+the tick of the end time (`_run_bins_chunk`), repair capacity overflows as the
+global driver does, and drift every particle to that tick (the output drift).
+`bins_step_phases` is one step with the state after each phase, for the
+cross-check. The capacities, redo logic and error naming are `jaxsph.driver`'s.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsph import checks
+from jaxsph.compilation import release_compiled_programs, sized_jit
+from jaxsph.driver import (
+    _CHUNK_SCALARS,
+    MAX_REDO,
+    RunInfo,
+    StepLogRow,
+    _host,
+    _record_buffers,
+    _taken_and_recorded,
+    allocate,
+    check_errors,
+    check_input,
+    drive,
+    repairable,
+)
+from jaxsph.oracle import bins, cells, timeline
+from jaxsph.oracle.integrate import StepDiag
+from jaxsph.oracle.state import Params, State
+
+start_up_jit = sized_jit(bins.start_up, static_argnames=("grid",))
+bins_step_jit = sized_jit(bins.step, static_argnames=("grid",))
+drift_to_jit = sized_jit(bins.drift_to)
+
+
+def _bins_step_phases(state, params, grid):
+    return bins.step_phases(state, params, grid)[0].kick2
+
+
+_bins_failed_jit = sized_jit(_bins_step_phases, static_argnames=("grid",))
+_bins_phases_jit = sized_jit(bins.step_phases, static_argnames=("grid",))
+
+
+def bins_step_phases(state: State, params: Params, grid: cells.CellGrid | None = None):
+    """One step with bins at the next tick, with the state after each phase (host driver).
+
+    Returns
+    -------
+    phases : bins.BinPhases
+    info : bins.BinInfo
+    grid : cells.CellGrid
+        The capacities that worked (reallocated on an overflow).
+    """
+    box = {}
+
+    def call(g):
+        ph, diag, info, _ = _bins_phases_jit(state, params, g)
+        box.update(ph=ph, info=info)
+        return ph.timestep.replace(error=ph.timestep.error | diag.error), diag
+
+    _, _, grid = drive(call, state, params, grid)
+    return box["ph"], box["info"], grid
+
+
+def has_time_line(state: State) -> bool:
+    """Whether the state carries a time line and its bins (a run with bins has begun)."""
+    tb, te = float(_host(state.time_begin)), float(_host(state.time_end))
+    return bool(np.isfinite(tb) and np.isfinite(te) and np.all(_host(state.time_bin) > 0))
+
+
+def start_bins(state: State, params: Params, t_end: float,
+               grid: cells.CellGrid | None = None) -> tuple[State, cells.CellGrid]:
+    """Lay the time line ``[state.t, t_end]`` and run the start-up (``timebins.md`` §6).
+
+    Returns
+    -------
+    state : State
+        At tick 0 with every particle in its first bin, kick1 applied.
+    grid : cells.CellGrid
+        The capacities used.
+    """
+    t0 = float(_host(state.t))
+    if not (np.isfinite(t_end) and t_end > t0):
+        raise checks.InputError(f"t_end is {checks.fmt(t_end)}: time bins need a finite end "
+                                f"time after the start {checks.fmt(t0)} (it fixes the time "
+                                "line)", field="t_end")
+    check_input(state, params, values=True)
+    state = state.replace(error=jnp.zeros_like(state.error),
+                          time_begin=jnp.asarray(t0, jnp.float64),
+                          time_end=jnp.asarray(t_end, jnp.float64))
+    new, _diag, grid = drive(lambda g: start_up_jit(state, params, g)[:2], state, params, grid)
+    return new, grid
+
+
+@sized_jit(static_argnames=("grid", "chunk_steps", "record"))
+def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=()):
+    """Up to ``min(chunk_steps, max_steps)`` steps with bins while the next tick <= n_out.
+
+    As `_run_chunk`: stops before the first step whose error bits are set. Records
+    per step ``t``, ``step_dt``, the ticks and the active and woken counts (the step
+    log), and the ``record`` fields.
+    """
+    def cond(carry):
+        st, dg, k, _ = carry
+        return ((k < chunk_steps) & (k < max_steps) & (dg.error == 0) &
+                (timeline.next_tick(st.tick, st.time_bin) <= n_out))
+
+    def body(carry):
+        st = carry[0]
+        new, d, info = bins.step(st, params, grid)
+        row = {**{f: getattr(new, f) for f in record}, "t": new.t,
+               "step_dt": new.t - st.t, "tick": info.tick,
+               "updates": info.updates, "wakeups": info.wakeups}
+        return _taken_and_recorded(carry, new, d, row)
+
+    rec = _record_buffers(state, chunk_steps, record,
+                          {**_CHUNK_SCALARS, "tick": jnp.int64, "updates": jnp.int32,
+                           "wakeups": jnp.int32})
+    init = (state, StepDiag.zero(state.x.shape[0], grid.n_levels), jnp.asarray(0, jnp.int32),
+            rec)
+    return jax.lax.while_loop(cond, body, init)
+
+
+def _log_rows(rec: dict, k: int, first: int, prev_step_tick: int, tau: float) -> list:
+    """Step-log rows of a chunk's first ``k`` recorded steps, numbered from ``first``.
+
+    ``dt`` and ``bin_min`` are measured from the previous *step's* tick (an output
+    drift in between does not count), as SWIFT's ``timesteps.txt``.
+    """
+    r = {f: np.asarray(rec[f])[:k] for f in ("t", "tick", "updates", "wakeups")}
+    prev = np.concatenate([[prev_step_tick], r["tick"][:-1]]).astype(np.int64)
+    lo = np.asarray(_host(timeline.max_active_bin(r["tick"] - prev)))
+    hi = np.asarray(_host(timeline.max_active_bin(r["tick"])))
+    dts = (r["tick"] - prev).astype(np.float64) * tau
+    return [StepLogRow(first + j, float(r["t"][j]), float(dts[j]), int(lo[j]), int(hi[j]),
+                       int(r["updates"][j]), int(r["wakeups"][j])) for j in range(k)]
+
+
+def _run_bins(state: State, params: Params, t_end: float, *, max_steps, callback, grid,
+              chunk_steps, record):
+    """`run` with time bins: start-up if needed, steps up to the tick of t_end, output drift.
+
+    A state without a time line gets ``[state.t, t_end]`` and the start-up; one
+    with a time line continues on it (t_end, inf: its end). The run stops after
+    the last step whose tick is <= the tick of t_end (``timebins.md`` §7) and
+    drifts every particle to that tick, unless ``max_steps`` stopped it first.
+    """
+    record = tuple(record)
+    if not has_time_line(state):
+        state, grid = start_bins(state, params, t_end, grid)
+    te = float(_host(state.time_end))
+    if not np.isfinite(t_end):
+        t_end = te
+    if t_end > te:
+        raise checks.InputError(f"t_end is {checks.fmt(t_end)}, beyond the end of the state's "
+                                f"time line ({checks.fmt(te)})", field="t_end")
+    n_out = timeline.output_tick(jnp.float64(t_end), state.time_begin, state.time_end)
+    if int(_host(n_out)) < int(_host(state.tick)):
+        raise checks.InputError(f"t_end is {checks.fmt(t_end)}, before the state's time "
+                                f"{checks.fmt(float(_host(state.t)))}", field="t_end")
+    limit = np.iinfo(np.int32).max if max_steps is None else int(max_steps)
+    steps, redos, tries, log = 0, 0, 0, []
+    stopped = False
+    prev_step_tick = int(_host(timeline.last_step_tick(state.tick, state.time_bin)))
+    tau = float(_host(bins.tau_of(state)))
+    while steps < limit and int(_host(timeline.next_tick(state.tick, state.time_bin))) <= \
+            int(_host(n_out)):
+        if grid is None:
+            grid = allocate(state, params)
+        new, diag, k, rec = _run_bins_chunk(state, params, n_out,
+                                            jnp.asarray(limit - steps, jnp.int32), grid,
+                                            int(chunk_steps), record)
+        k = int(k)
+        err = int(_host(diag.error))
+        if err:
+            tries = 1 if k else tries + 1
+            if not repairable(err, diag, grid, params) or tries > MAX_REDO:
+                failed = _bins_failed_jit(new, params, grid)
+                check_errors(failed.replace(error=failed.error | diag.error), diag, params)
+            redos += 1
+            grid = allocate(new, params, previous=grid, diag=diag)
+            release_compiled_programs()
+        else:
+            tries = 0
+        state = new
+        log += _log_rows(rec, k, steps + 1, prev_step_tick, tau)
+        if k:
+            prev_step_tick = int(np.asarray(rec["tick"])[k - 1])
+        steps += k
+        if callback is not None and k:
+            records = {f: np.asarray(a)[:k] for f, a in rec.items()} if record else None
+            info = RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
+                           records=records, log=log,
+                           bin_histogram=np.asarray(bins.bin_histogram(state.time_bin)))
+            if callback(state, info) is False:
+                stopped = True
+                break
+    if not stopped and steps < limit and int(_host(state.tick)) < int(_host(n_out)):
+        state = drift_to_jit(state, params, n_out)
+    return state, RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
+                          log=log, bin_histogram=np.asarray(bins.bin_histogram(state.time_bin)))
