@@ -210,11 +210,39 @@ def cmd_tasks(args) -> int:
     return EXIT_OK
 
 
+def cmd_params(args) -> int:
+    """Write a parameter file that runs a case in another code (``--format swift``)."""
+    from jaxsph import cases, swift_params
+
+    overrides = _parse_set(args.set)
+    if args.snapshots < 2:
+        raise UsageError(f"--snapshots is {args.snapshots}, must be >= 2")
+    _, params, info = cases.build_ics(args.case, size=args.size, units=args.units,
+                                      **overrides)
+    out = Path(args.output or f"{args.case}_{args.size}.yml")
+    stem = out.name[: -len(out.suffix)] if out.suffix else out.name
+    ics = args.ics_file or f"{stem}.hdf5"
+    path, mapping = swift_params.write_case_yaml(
+        out, params, info, ics=ics, snapshot_basename=stem, snapshots=args.snapshots)
+    build = swift_params.swift_build(params)
+    t_end = mapping["TimeIntegration"]["time_end"]
+    print(f"wrote {path} (SWIFT parameters for {args.case}, {info.n_particles} particles: "
+          f"ICs {ics}, snapshots {stem}_NNNN.hdf5, t_end {t_end:g})")
+    print(f"configure SWIFT with: {' '.join(build['configure'])}")
+    print(f"run: swift {' '.join(build['flags'])} --threads 2 {path.name}")
+    if float(params.h_tolerance) < swift_params.FLOAT32_H_TOLERANCE:
+        print(f"note: h_tolerance = {params.h_tolerance:g} is below float32 resolution; SWIFT "
+              "may fail to converge h (--set h_tolerance=1e-4 is SWIFT's default)",
+              file=sys.stderr)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of every sub-command."""
     p = _Parser(prog="jaxsph", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for add in (_add_cases, _add_ics, _add_run, _add_crosscheck, _add_validate, _add_tasks):
+    for add in (_add_cases, _add_ics, _add_params, _add_run, _add_crosscheck,
+                _add_validate, _add_tasks):
         add(sub)
     return p
 
@@ -312,6 +340,25 @@ def _add_tasks(sub):
     _add_engine_opts(sp)
     sp.add_argument("-o", "--output", default="timeline.png", metavar="FILE.png")
     sp.set_defaults(func=cmd_tasks)
+
+
+def _add_params(sub):
+    sp = sub.add_parser("params", help="write another code's parameter file for a case "
+                                       "(--format swift)")
+    sp.add_argument("case")
+    sp.add_argument("--size", choices=("ci", "full"), default="ci")
+    sp.add_argument("--units", choices=("ism",), default=None)
+    sp.add_argument("--format", choices=("swift",), required=True,
+                    help="the code: swift (a SWIFT parameter file, YAML)")
+    sp.add_argument("-o", "--output", metavar="FILE.yml",
+                    help="default CASE_SIZE.yml; the snapshots are named after it")
+    sp.add_argument("--ics-file", metavar="FILE.hdf5",
+                    help="the IC file SWIFT reads (default: the output's name, .hdf5)")
+    sp.add_argument("--snapshots", type=int, default=2,
+                    help="snapshots incl. first (t = 0) and last (t_end)")
+    sp.add_argument("--set", action="append", metavar="NAME=VALUE",
+                    help="override a run parameter of the case (repeatable)")
+    sp.set_defaults(func=cmd_params)
 
 
 def main(argv=None) -> int:
