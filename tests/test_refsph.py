@@ -370,6 +370,11 @@ def test_truncated_missing_and_foreign_files_exit_2(refsph, tmp_path):
                  id="log-unwritable"),
     pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--out", "{file}"], "not a directory",
                  id="out-is-file"),
+    pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--output-precision", "float16"],
+                 "--output-precision is 'float16', must be float32 or float64",
+                 id="output-precision"),
+    pytest.param(["--ics", "{ics}", "--t-end", "0.1", "--output-precision"],
+                 "--output-precision needs a value", id="output-precision-no-value"),
 ])
 def test_bad_usage_exit_2(refsph, tmp_path, args, words):
     ics = write_ics(tmp_path / "ics.hdf5")
@@ -504,3 +509,56 @@ def test_log_one_line_per_step(refsph, tmp_path, integrator):
     if integrator == "bins":
         assert rows[-1][4] == 56 and rows[-1][5] == n, "every particle is active at t_end"
         assert any(r[5] < n for r in rows), "no step had an inactive particle"
+
+
+# --------------------------------------------------------------------------- output precision
+
+
+def test_output_precision_float32(refsph, tmp_path):
+    """--output-precision float32: SWIFT's storage (Coordinates double, the other floats
+    single, each the float64 run's value rounded to nearest); not a restart file."""
+    from jaxsph import io
+
+    swiftsimio = pytest.importorskip("swiftsimio")
+    ics = write_ics(tmp_path / "ics.hdf5", shock_arrays())
+    common = ["--ics", ics, "--t-end", 0.05, "--snapshots", 3, "--quiet"]
+    for name, extra in (("d", []), ("f", ["--output-precision", "float32"]),
+                        ("e", ["--output-precision=float64"])):
+        proc = run(refsph, *common, "--out", tmp_path / name, *extra)
+        assert proc.returncode == 0, proc.stderr
+    for k in range(3):
+        snap = f"snapshot_{k:04d}.hdf5"
+        double, single = tmp_path / "d" / snap, tmp_path / "f" / snap
+        assert_same_snapshot(double, tmp_path / "e" / snap)  # float64: the default
+        with h5py.File(double, "r") as fd, h5py.File(single, "r") as fs:
+            assert fd["Header"].attrs["OutputPrecision"] == b"float64"
+            assert fs["Header"].attrs["OutputPrecision"] == b"float32"
+            assert sorted(fd["Header"].attrs) == sorted(fs["Header"].attrs)
+            for key in fd["Header"].attrs:
+                if key != "OutputPrecision":
+                    a, b = np.asarray(fd["Header"].attrs[key]), np.asarray(fs["Header"].attrs[key])
+                    assert a.dtype == b.dtype and np.array_equal(
+                        a, b, equal_nan=a.dtype.kind == "f"), key
+            assert sorted(fd["PartType0"]) == sorted(fs["PartType0"])
+            for name in fd["PartType0"]:
+                a, b = fd["PartType0"][name], fs["PartType0"][name]
+                if a.dtype.kind != "f" or name == "Coordinates":
+                    assert b.dtype == a.dtype and np.array_equal(a[...], b[...]), name
+                else:
+                    assert a.dtype == np.float64 and b.dtype == np.float32, name
+                    np.testing.assert_array_equal(b[...], a[...].astype(np.float32), name)
+                assert sorted(a.attrs) == sorted(b.attrs), name
+        assert io.is_restart_file(double) and not io.is_restart_file(single)
+    last = tmp_path / "f" / "snapshot_0002.hdf5"
+    data = swiftsimio.load(str(last))
+    assert data.gas.densities.dtype == np.float32 and data.gas.coordinates.dtype == np.float64
+    with h5py.File(last, "r") as f:
+        np.testing.assert_array_equal(np.asarray(data.gas.densities.value),
+                                      f["PartType0/Densities"][...])
+    # As --ics: ordinary initial conditions (initialised, its own time line), no restart.
+    middle = tmp_path / "f" / "snapshot_0001.hdf5"
+    proc = run(refsph, "--ics", middle, "--t-end", 0.06, "--out", tmp_path / "g")
+    assert proc.returncode == 0, proc.stderr
+    assert "initialised" in proc.stdout and "restarted" not in proc.stdout
+    _, times = snapshot_times(tmp_path / "g")
+    assert times == [0.025, 0.06]

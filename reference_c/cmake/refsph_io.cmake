@@ -56,7 +56,8 @@ target_compile_definitions(refsph_io PUBLIC ${HDF5_C_DEFINITIONS} ${HDF5_DEFINIT
 target_link_libraries(refsph_io PUBLIC ${_refsph_hdf5_lib} m)
 
 if(TARGET refsph_lib)
-  add_executable(refsph_cli "${_refsph_dir}/src/main.c" "${_refsph_dir}/src/outdir.c")
+  add_executable(refsph_cli "${_refsph_dir}/src/main.c" "${_refsph_dir}/src/refsph_options.c"
+                 "${_refsph_dir}/src/refsph_ics.c" "${_refsph_dir}/src/outdir.c")
   _refsph_io_flags(refsph_cli)
   set_target_properties(refsph_cli PROPERTIES OUTPUT_NAME refsph)
   target_link_libraries(refsph_cli PRIVATE refsph_io refsph_lib)

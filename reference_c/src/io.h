@@ -76,6 +76,21 @@ enum io_field_type {
   IO_TYPE_INT8,       /*!< TimeBins: signed 8-bit, passed as doubles holding integers */
 };
 
+/**
+ * Storage precision of a snapshot's floating-point particle datasets (`refsph
+ * --output-precision`, `/Header OutputPrecision`), as SWIFT writes them: with
+ * IO_PRECISION_FLOAT32 every floating-point dataset except `Coordinates` is 32-bit
+ * IEEE (each double rounded to the nearest float); integer datasets and attributes
+ * are unchanged. Such a file is not a restart file (io_is_restart).
+ */
+enum io_precision {
+  IO_PRECISION_FLOAT64 = 0, /*!< every floating-point dataset 64-bit (the default) */
+  IO_PRECISION_FLOAT32,     /*!< 32-bit, except Coordinates */
+};
+
+/** @brief The name of @p precision ("float64", "float32"), as `OutputPrecision` holds it. */
+const char *io_precision_name(int precision);
+
 /** Initial conditions read from a file; arrays are owned (free with io_ics_clean). */
 struct io_ics {
   size_t n;             /*!< number of gas particles, >= 1 */
@@ -158,6 +173,7 @@ struct io_snapshot {
                                           integers 0..127 (written as int8) */
   const struct io_param *parameters; /*!< `/Parameters` entries (may be NULL) */
   size_t nparameters;                /*!< number of entries in @c parameters */
+  int precision;                     /*!< enum io_precision (0: float64) */
 };
 
 /** @brief Set all five units to 1 (cgs). */
@@ -194,7 +210,9 @@ int io_read_ics(const char *path, struct io_ics *ics, char *errbuf, size_t errle
 /**
  * @brief Whether @p path is a restart file: a snapshot holding every dataset of the
  * table (the whole state, formats.md §2 "Restart files") and the `/Header` attributes
- * `Integrator`, `IntegerTime`, `TimeLineBegin`, `TimeLineEnd` and `TimeStep`.
+ * `Integrator`, `IntegerTime`, `TimeLineBegin`, `TimeLineEnd` and `TimeStep`, with
+ * every floating-point dataset of the table stored in 64 bits (a float32 snapshot,
+ * enum io_precision, holds rounded values: it is ordinary initial conditions).
  * io_read_ics reads such a file's state into io_ics.restart and io_ics.field.
  * @return 1 yes, 0 no (including a file that cannot be opened)
  */

@@ -115,6 +115,10 @@ void io_units_default(struct io_units *u) {
   u->mass = u->length = u->time = u->current = u->temperature = 1.0;
 }
 
+const char *io_precision_name(int precision) {
+  return precision == IO_PRECISION_FLOAT32 ? "float32" : "float64";
+}
+
 int io_is_restart_row(int k) {
   return k == IO_FIELD_V || (k > IO_FIELD_ID && k < IO_FIELD_COUNT && k != IO_FIELD_ENTROPY &&
                              k != IO_FIELD_V_SNAPSHOT);

@@ -543,8 +543,24 @@ static const char *const restart_attrs[] = {"Integrator", "IntegerTime", "TimeLi
 #define N_RESTART_ATTRS (sizeof restart_attrs / sizeof restart_attrs[0])
 
 /**
+ * @brief Whether dataset @p name of @p gas is floating point stored in fewer than 64
+ * bits (a float32 snapshot's, enum io_precision); 0 for what is not a readable dataset
+ * (reading it reports that).
+ */
+static int is_single(hid_t gas, const char *name) {
+  hid_t d = H5Dopen2(gas, name, H5P_DEFAULT);
+  hid_t ty = d < 0 ? H5I_INVALID_HID : H5Dget_type(d);
+  const int yes = ty >= 0 && H5Tget_class(ty) == H5T_FLOAT && H5Tget_size(ty) < 8;
+  h5_close(&ty);
+  h5_close(&d);
+  H5Eclear2(H5E_DEFAULT);
+  return yes;
+}
+
+/**
  * @brief Whether the open file has the restart layout: the restart attributes in
- * `/Header` and every state dataset of the table in `/PartType0` (io_is_restart).
+ * `/Header` and every state dataset of the table in `/PartType0` (io_is_restart),
+ * the floating-point ones in 64 bits (a float32 snapshot lost bits: not a restart).
  * @return 1, 0, or -1 if HDF5 failed looking
  */
 static int has_restart_layout(hid_t file) {
@@ -563,6 +579,7 @@ static int has_restart_layout(hid_t file) {
     if (t[k].ic_dataset == NULL && !io_is_restart_row(k)) continue;
     const htri_t ex = H5Lexists(gas, t[k].dataset, H5P_DEFAULT);
     yes = ex < 0 ? -1 : ex > 0;
+    if (yes == 1 && t[k].type == IO_TYPE_DOUBLE && is_single(gas, t[k].dataset)) yes = 0;
   }
   h5_close(&gas);
   h5_close(&hdr);

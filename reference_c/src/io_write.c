@@ -5,6 +5,8 @@
  * Every numeric attribute is a 1-, 3- or 7-element array and every dataset carries
  * its five unit exponents (names table of io_fields.c); the file is written under a
  * temporary name and renamed, without time stamps, so equal inputs give equal files.
+ * The floating-point datasets are 64-bit, or 32-bit except Coordinates with
+ * IO_PRECISION_FLOAT32 (io_snapshot.precision, `/Header OutputPrecision`).
  */
 #ifndef _POSIX_C_SOURCE
 #define _POSIX_C_SOURCE 200809L
@@ -133,7 +135,8 @@ static int write_header(const struct io_writer *w, hid_t file, const struct io_s
       (rc = write_attr(w, g, at, "IntegerTime", H5T_STD_I64LE, H5T_NATIVE_INT64, 1,
                        &s->tick)) ||
       (rc = write_attr_1d(w, g, at, "TimeLineBegin", s->time_begin)) ||
-      (rc = write_attr_1d(w, g, at, "TimeLineEnd", s->time_end)))
+      (rc = write_attr_1d(w, g, at, "TimeLineEnd", s->time_end)) ||
+      (rc = write_attr_s(w, g, at, "OutputPrecision", io_precision_name(s->precision))))
     goto done;
 done:
   H5Gclose(g);
@@ -254,14 +257,32 @@ static int write_field_attrs(const struct io_writer *w, hid_t d, const char *whe
   return REFSPH_OK;
 }
 
-/** @brief Write one `/PartType0` dataset with its attributes. */
-static int write_field(const struct io_writer *w, hid_t grp, const struct io_field *f,
-                       const struct io_snapshot *s, const void *data, int is_id) {
+/**
+ * @brief Write one `/PartType0` dataset (row @p k of the table) with its attributes.
+ * With IO_PRECISION_FLOAT32 a floating-point row other than Coordinates is stored as
+ * 32-bit floats, each double rounded to the nearest float (C's conversion, IEEE
+ * round-to-nearest-even, as numpy's astype(float32) in jaxsph/hdf5/writers.py).
+ */
+static int write_field(const struct io_writer *w, hid_t grp, int k,
+                       const struct io_snapshot *s, const void *data) {
+  const struct io_field *f = &io_field_table(NULL)[k];
+  const int is_id = k == IO_FIELD_ID;
   char where[96];
   snprintf(where, sizeof where, "/PartType0/%s", f->dataset);
   hsize_t dims[2] = {s->n, 3};
   hid_t filetype = H5T_IEEE_F64LE, memtype = H5T_NATIVE_DOUBLE;
+  float *single = NULL;
   if (f->type == IO_TYPE_INT8) filetype = H5T_STD_I8LE; /* HDF5 converts the doubles */
+  if (f->type == IO_TYPE_DOUBLE && k != IO_FIELD_X && s->precision == IO_PRECISION_FLOAT32) {
+    const size_t count = s->n * (size_t)f->components;
+    if ((single = malloc(count * sizeof *single)) == NULL)
+      return io_fail(&w->c, REFSPH_ENOMEM, 0, "out of memory writing %s", where);
+    const double *v = data;
+    for (size_t i = 0; i < count; i++) single[i] = (float)v[i];
+    filetype = H5T_IEEE_F32LE;
+    memtype = H5T_NATIVE_FLOAT;
+    data = single;
+  }
   if (is_id) {
     int negative = 0;
     for (size_t i = 0; i < s->n; i++) negative |= s->id[i] < 0;
@@ -277,6 +298,7 @@ static int write_field(const struct io_writer *w, hid_t grp, const struct io_fie
   if (rc == REFSPH_OK) rc = write_field_attrs(w, d, where, f, s);
   h5_close(&d);
   h5_close(&sp);
+  free(single);
   return rc;
 }
 
@@ -303,7 +325,7 @@ static int write_particles(const struct io_writer *w, hid_t file, const struct i
                        : k == IO_FIELD_ENTROPY     ? (const void *)a_ent
                        : k == IO_FIELD_V_SNAPSHOT ? (const void *)v_snapshot
                                                    : (const void *)s->field[k];
-    rc = write_field(w, g, &io_field_table(NULL)[k], s, data, k == IO_FIELD_ID);
+    rc = write_field(w, g, k, s, data);
   }
   h5_close(&g);
   if (rc == REFSPH_OK && H5Lcreate_soft("/PartType0", file, "GasParticles", H5P_DEFAULT,
@@ -331,6 +353,9 @@ static int check_snapshot(const struct io_ctx *c, const struct io_snapshot *s) {
       return io_fail(c, REFSPH_EINVAL, 0, "time_bin of particle %lld is %g, must be an "
                      "integer from 0 to 127", (long long)s->id[i], b);
   }
+  if (s->precision != IO_PRECISION_FLOAT64 && s->precision != IO_PRECISION_FLOAT32)
+    return io_fail(c, REFSPH_EINVAL, 0, "snapshot precision is %d, must be IO_PRECISION_FLOAT64 "
+                   "or IO_PRECISION_FLOAT32", s->precision);
   if (s->integrator != NULL && strcmp(s->integrator, "bins") != 0 &&
       strcmp(s->integrator, "global") != 0)
     return io_fail(c, REFSPH_EINVAL, 0, "snapshot integrator is '%s', must be bins or global",

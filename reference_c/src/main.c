@@ -5,13 +5,15 @@
  *
  *     refsph --ics FILE (--t-end T | --steps K) [--threads T] [--mode M] [--out DIR]
  *            [--snapshots K] [--dt DT] [--set NAME=VALUE ...] [--log FILE] [--overwrite]
- *            [--quiet]
+ *            [--output-precision float32|float64] [--quiet]
  *     refsph --list-fields | --help
  *
  * Exit codes: 0 success; 1 the run failed (a check during the run, e.g. an h solve
  * that does not converge, or a snapshot that cannot be written); 2 bad input or
- * usage, with a one-line message on stderr. This is the only file of the engine
- * that prints or exits.
+ * usage, with a one-line message on stderr. The program is this file (the run: its
+ * steps, snapshots and manifest), refsph_options.c (the command line, --help,
+ * --set, --list-fields) and refsph_ics.c (reading the initial conditions in a child
+ * process); they are the only files of the engine that print or exit.
  */
 #ifndef _POSIX_C_SOURCE
 #define _POSIX_C_SOURCE 200809L
@@ -26,328 +28,20 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include "io.h"
 #include "outdir.h"
 #include "refsph.h"
+#include "refsph_ics.h"
+#include "refsph_options.h"
 #include "timeline.h"
 
 /** Exit codes (conventions.md "Interfaces"). */
 enum { EXIT_OK = 0, EXIT_FAILED = 1, EXIT_USAGE = 2 };
 
-/** Length of message buffers. */
-#define MSG_LEN OUTDIR_MSG_LEN
-
 /** First line of a `--log` file: the columns of SWIFT's timesteps.txt we keep. */
 #define LOG_HEADER "# step time dt bin_min bin_max updates wakeups"
-
-/** Most `--set` options on one command line. */
-#define MAX_SETS 64
-
-/** Kinds of run parameters that `--set` can change. */
-enum param_kind { PK_DOUBLE, PK_INT, PK_U64, PK_KERNEL, PK_MODE, PK_INTEGRATOR };
-
-/** A run parameter: name (as jaxsph's Params), kind and place in struct refsph_params. */
-struct param_def {
-  const char *name; /*!< `--set` name and `/Parameters` attribute */
-  int kind;         /*!< enum param_kind */
-  size_t offset;    /*!< offsetof(struct refsph_params, ...) */
-};
-
-#define PARAM(name, kind) {#name, kind, offsetof(struct refsph_params, name)}
-/** Every settable parameter; dim and box come from the initial conditions. */
-static const struct param_def param_defs[] = {
-    PARAM(kernel, PK_KERNEL),
-    PARAM(eta, PK_DOUBLE),
-    PARAM(h_tolerance, PK_DOUBLE),
-    PARAM(max_h_iterations, PK_INT),
-    PARAM(h_min, PK_DOUBLE),
-    PARAM(h_max, PK_DOUBLE),
-    PARAM(gamma, PK_DOUBLE),
-    PARAM(alpha, PK_DOUBLE),
-    PARAM(cfl, PK_DOUBLE),
-    PARAM(max_volume_change, PK_DOUBLE),
-    PARAM(dt_max, PK_DOUBLE),
-    PARAM(threads, PK_INT),
-    PARAM(mode, PK_MODE),
-    PARAM(max_parts_per_cell, PK_INT),
-    PARAM(chaos, PK_INT),
-    PARAM(chaos_seed, PK_U64),
-    PARAM(integrator, PK_INTEGRATOR),
-    PARAM(limiter, PK_INT),
-    PARAM(dt_min, PK_DOUBLE),
-};
-#undef PARAM
-#define NPARAM_DEFS (sizeof param_defs / sizeof param_defs[0])
-
-/** Kernel and mode names, indexed by enum refsph_kernel and enum refsph_mode. */
-static const char *const kernel_names[] = {[REFSPH_KERNEL_CUBIC_SPLINE] = "cubic_spline",
-                                           [REFSPH_KERNEL_WENDLAND_C2] = "wendland_c2"};
-static const char *const mode_names[] = {[REFSPH_MODE_SYMMETRIC] = "symmetric",
-                                         [REFSPH_MODE_DETERMINISTIC] = "deterministic"};
-/** Integrator names, indexed by enum refsph_integrator (the `Integrator` attribute too). */
-static const char *const integrator_names[] = {[REFSPH_INTEGRATOR_GLOBAL] = "global",
-                                               [REFSPH_INTEGRATOR_BINS] = "bins"};
-
-/** The command line. */
-struct options {
-  const char *ics;            /*!< --ics */
-  const char *out;            /*!< --out (default ".") */
-  int has_t_end;              /*!< --t-end given */
-  double t_end;               /*!< --t-end */
-  long steps;                 /*!< --steps (0: no limit) */
-  double dt;                  /*!< --dt (0: the CFL step) */
-  long snapshots;             /*!< --snapshots (default 2) */
-  int threads;                /*!< --threads (0: not given) */
-  int mode;                   /*!< --mode (-1: not given) */
-  const char *sets[MAX_SETS]; /*!< --set NAME=VALUE */
-  int nsets;                  /*!< number of --set */
-  const char *log;            /*!< --log FILE (NULL: none) */
-  int quiet;                  /*!< --quiet */
-  int overwrite;              /*!< --overwrite */
-  int list_fields;            /*!< --list-fields */
-  int help;                   /*!< --help */
-};
-
-/** @brief Print the usage text to @p fp. */
-static void usage(FILE *fp) {
-  fprintf(fp,
-          "usage: refsph --ics FILE (--t-end T | --steps K) [options]\n"
-          "       refsph --list-fields | --help\n"
-          "\n"
-          "Run the C task engine (Minimal SPH) from SWIFT-format initial conditions and\n"
-          "write SWIFT-format snapshots <out>/snapshot_NNNN.hdf5, the first at the start\n"
-          "time (the ICs' /Header Time, else 0), the last at the end.\n"
-          "\n"
-          "  --ics FILE           initial conditions (HDF5); a snapshot of refsph or jaxsph\n"
-          "                       is a restart file: the run continues from it with its\n"
-          "                       integrator, time line and output series (from refsph's:\n"
-          "                       bit for bit as the run that wrote it)\n"
-          "  --t-end T            run until time T; with integrator = bins (the default) the\n"
-          "                       time line runs from the start time to T (a restart file:\n"
-          "                       its own end, the default); global: the step is clamped\n"
-          "  --steps K            run at most K steps\n"
-          "  --dt DT              fixed time step instead of the CFL/h-change step (needs\n"
-          "                       --set integrator=global)\n"
-          "  --threads T          threads, including the main one (default 1)\n"
-          "  --mode M             symmetric (default) or deterministic\n"
-          "  --out DIR            output directory, created if missing (default .); a run\n"
-          "                       refuses a DIR that holds another run's series (snapshots\n"
-          "                       or manifest.hdf5) and a DIR another run is writing into\n"
-          "                       (lock file .jaxsph.lock); writes DIR/manifest.hdf5\n"
-          "  --overwrite          remove another run's series (and stale temporary files)\n"
-          "                       from DIR first instead of refusing\n"
-          "  --snapshots K        number of snapshots, evenly spaced in time (in steps\n"
-          "                       without --t-end), first and last included (default 2;\n"
-          "                       1: the end only; 0: none)\n"
-          "  --set NAME=VALUE     set a run parameter (repeatable); NAME is one of\n"
-          "                       ");
-  for (size_t k = 0; k < NPARAM_DEFS; k++)
-    fprintf(fp, "%s%s", param_defs[k].name, k + 1 < NPARAM_DEFS ? ", " : "\n");
-  fprintf(fp,
-          "  --log FILE           write one line per step to FILE (flushed after each):\n"
-          "                       # step time dt bin_min bin_max updates wakeups\n"
-          "  --quiet              no per-step progress lines\n"
-          "  --list-fields        print the HDF5 table: field dataset U_M U_L U_t U_I U_T\n"
-          "  --help               this text\n"
-          "\n"
-          "Exit codes: 0 success, 1 the run failed, 2 bad input or usage.\n");
-}
-
-/** @brief Parse a finite double filling all of @p s. */
-static int parse_double(const char *s, double *out) {
-  char *end;
-  errno = 0;
-  double v = strtod(s, &end);
-  if (s[0] == '\0' || *end != '\0' || errno == ERANGE || !isfinite(v)) return -1;
-  *out = v;
-  return 0;
-}
-
-/** @brief Parse a decimal integer in [lo, hi] filling all of @p s. */
-static int parse_long(const char *s, long lo, long hi, long *out) {
-  char *end;
-  errno = 0;
-  long v = strtol(s, &end, 10);
-  if (s[0] == '\0' || *end != '\0' || errno == ERANGE || v < lo || v > hi) return -1;
-  *out = v;
-  return 0;
-}
-
-/** @brief Index of @p s in @p names (n entries), or -1. */
-static int lookup(const char *s, const char *const *names, int n) {
-  for (int k = 0; k < n; k++)
-    if (strcmp(s, names[k]) == 0) return k;
-  return -1;
-}
-
-/**
- * @brief Parse the command line into @p o.
- * @return 0, or -1 with a message in @p msg
- */
-static int parse_options(int argc, char **argv, struct options *o, char *msg) {
-  memset(o, 0, sizeof *o);
-  o->out = ".";
-  o->snapshots = 2;
-  o->mode = -1;
-  for (int i = 1; i < argc; i++) {
-    const char *arg = argv[i];
-    char name[64];
-    const char *val = NULL;
-    const char *eq = strncmp(arg, "--", 2) == 0 ? strchr(arg, '=') : NULL;
-    if (eq != NULL && (size_t)(eq - arg) < sizeof name) {
-      memcpy(name, arg, (size_t)(eq - arg));
-      name[eq - arg] = '\0';
-      val = eq + 1;
-    } else {
-      snprintf(name, sizeof name, "%s", arg);
-    }
-    /* Flags first; every other option takes a value. */
-    if (!strcmp(name, "--help") || !strcmp(name, "-h")) {
-      o->help = 1;
-      continue;
-    }
-    if (!strcmp(name, "--quiet") || !strcmp(name, "--list-fields") ||
-        !strcmp(name, "--overwrite")) {
-      if (val != NULL) return snprintf(msg, MSG_LEN, "%s takes no value", name), -1;
-      if (!strcmp(name, "--quiet")) o->quiet = 1;
-      else if (!strcmp(name, "--overwrite")) o->overwrite = 1;
-      else o->list_fields = 1;
-      continue;
-    }
-    static const char *const with_value[] = {"--ics",   "--t-end", "--steps",     "--dt",
-                                             "--threads", "--mode", "--out",     "--snapshots",
-                                             "--set",   "--log"};
-    if (lookup(name, with_value, (int)(sizeof with_value / sizeof with_value[0])) < 0)
-      return snprintf(msg, MSG_LEN, "unknown option %s (see refsph --help)", arg), -1;
-    if (val == NULL) {
-      if (i + 1 >= argc) return snprintf(msg, MSG_LEN, "%s needs a value", name), -1;
-      val = argv[++i];
-    }
-    long lv;
-    if (!strcmp(name, "--ics")) {
-      o->ics = val;
-    } else if (!strcmp(name, "--log")) {
-      if (val[0] == '\0') return snprintf(msg, MSG_LEN, "--log is empty"), -1;
-      o->log = val;
-    } else if (!strcmp(name, "--out")) {
-      if (val[0] == '\0') return snprintf(msg, MSG_LEN, "--out is empty"), -1;
-      o->out = val;
-    } else if (!strcmp(name, "--t-end")) {
-      if (parse_double(val, &o->t_end))
-        return snprintf(msg, MSG_LEN, "--t-end is '%s', must be a finite number", val), -1;
-      o->has_t_end = 1;
-    } else if (!strcmp(name, "--dt")) {
-      if (parse_double(val, &o->dt) || !(o->dt > 0))
-        return snprintf(msg, MSG_LEN, "--dt is '%s', must be a number > 0", val), -1;
-    } else if (!strcmp(name, "--steps")) {
-      if (parse_long(val, 1, 1000000000L, &o->steps))
-        return snprintf(msg, MSG_LEN, "--steps is '%s', must be an integer >= 1", val), -1;
-    } else if (!strcmp(name, "--snapshots")) {
-      if (parse_long(val, 0, 100000L, &o->snapshots))
-        return snprintf(msg, MSG_LEN, "--snapshots is '%s', must be an integer >= 0", val), -1;
-    } else if (!strcmp(name, "--threads")) {
-      if (parse_long(val, 1, REFSPH_MAX_THREADS, &lv))
-        return snprintf(msg, MSG_LEN, "--threads is '%s', must be an integer from 1 to %d", val,
-                        REFSPH_MAX_THREADS),
-               -1;
-      o->threads = (int)lv;
-    } else if (!strcmp(name, "--mode")) {
-      if ((o->mode = lookup(val, mode_names, 2)) < 0)
-        return snprintf(msg, MSG_LEN, "--mode is '%s', must be symmetric or deterministic", val),
-               -1;
-    } else { /* --set */
-      if (o->nsets >= MAX_SETS)
-        return snprintf(msg, MSG_LEN, "more than %d --set options", MAX_SETS), -1;
-      o->sets[o->nsets++] = val;
-    }
-  }
-  if (o->help || o->list_fields) return 0;
-  if (o->ics == NULL)
-    return snprintf(msg, MSG_LEN, "--ics FILE is required (see refsph --help)"), -1;
-  return 0;
-}
-
-/** @brief Apply one `--set NAME=VALUE` to @p p. @return 0, or -1 with @p msg set. */
-static int apply_set(struct refsph_params *p, const char *set, char *msg) {
-  const char *eq = strchr(set, '=');
-  if (eq == NULL || eq == set)
-    return snprintf(msg, MSG_LEN, "--set '%s' must be NAME=VALUE", set), -1;
-  const size_t len = (size_t)(eq - set);
-  const char *val = eq + 1;
-  for (size_t k = 0; k < NPARAM_DEFS; k++) {
-    const struct param_def *d = &param_defs[k];
-    if (strlen(d->name) != len || strncmp(d->name, set, len) != 0) continue;
-    char *field = (char *)p + d->offset;
-    double dv;
-    long lv;
-    int idx;
-    switch (d->kind) {
-      case PK_DOUBLE:
-        /* inf is allowed (h_max, dt_max): parse it apart from the finite numbers. */
-        if (!strcmp(val, "inf") || !strcmp(val, "+inf"))
-          dv = INFINITY;
-        else if (parse_double(val, &dv))
-          return snprintf(msg, MSG_LEN, "--set %s: '%s' is not a number", d->name, val), -1;
-        memcpy(field, &dv, sizeof dv);
-        return 0;
-      case PK_INT:
-        if (parse_long(val, -2147483647L, 2147483647L, &lv))
-          return snprintf(msg, MSG_LEN, "--set %s: '%s' is not an integer", d->name, val), -1;
-        idx = (int)lv;
-        memcpy(field, &idx, sizeof idx);
-        return 0;
-      case PK_U64: {
-        char *end;
-        errno = 0;
-        unsigned long long u = strtoull(val, &end, 10);
-        if (val[0] == '\0' || val[0] == '-' || *end != '\0' || errno == ERANGE)
-          return snprintf(msg, MSG_LEN, "--set %s: '%s' is not an integer >= 0", d->name, val),
-                 -1;
-        uint64_t u64 = (uint64_t)u;
-        memcpy(field, &u64, sizeof u64);
-        return 0;
-      }
-      case PK_KERNEL:
-        if ((idx = lookup(val, kernel_names, 2)) < 0)
-          return snprintf(msg, MSG_LEN, "--set kernel: '%s' must be cubic_spline or wendland_c2",
-                          val),
-                 -1;
-        memcpy(field, &idx, sizeof idx);
-        return 0;
-      case PK_INTEGRATOR:
-        if ((idx = lookup(val, integrator_names, 2)) < 0)
-          return snprintf(msg, MSG_LEN, "--set integrator: '%s' must be bins or global", val),
-                 -1;
-        memcpy(field, &idx, sizeof idx);
-        return 0;
-      default: /* PK_MODE */
-        if ((idx = lookup(val, mode_names, 2)) < 0)
-          return snprintf(msg, MSG_LEN, "--set mode: '%s' must be symmetric or deterministic",
-                          val),
-                 -1;
-        memcpy(field, &idx, sizeof idx);
-        return 0;
-    }
-  }
-  return snprintf(msg, MSG_LEN, "--set: unknown parameter '%.*s' (see refsph --help)",
-                  (int)len, set),
-         -1;
-}
-
-/** @brief Print the HDF5 names table as `field dataset U_M U_L U_t U_I U_T` lines. */
-static void list_fields(double gamma) {
-  size_t n;
-  const struct io_field *t = io_field_table(&n);
-  for (size_t k = 0; k < n; k++) {
-    double e[5];
-    io_field_exponents(&t[k], gamma, e);
-    printf("%s %s %.17g %.17g %.17g %.17g %.17g\n", t[k].field, t[k].dataset, e[0], e[1], e[2],
-           e[3], e[4]);
-  }
-}
 
 /** @brief Seconds on a monotonic clock. */
 static double now(void) {
@@ -539,6 +233,7 @@ static int write_snapshot(struct run *r, char *msg) {
   s.id = r->ics->id;
   s.parameters = r->ps;
   s.nparameters = r->nps;
+  s.precision = r->opt->output_precision;
   const int bins = r->params.integrator == REFSPH_INTEGRATOR_BINS;
   s.integrator = integrator_names[bins];
   s.tick = refsph_engine_tick(r->e);
@@ -779,136 +474,10 @@ static int run_steps(struct run *r, char *msg) {
   return EXIT_OK;
 }
 
-/** @brief Write all @p len bytes of @p buf to @p fd. @return 1, or 0 on failure. */
-static int write_all(int fd, const void *buf, size_t len) {
-  const char *p = buf;
-  while (len > 0) {
-    const ssize_t k = write(fd, p, len);
-    if (k < 0 && errno == EINTR) continue;
-    if (k <= 0) return 0;
-    p += k;
-    len -= (size_t)k;
-  }
-  return 1;
-}
-
-/** @brief Read exactly @p len bytes from @p fd into @p buf. @return 1, or 0 on failure. */
-static int read_all(int fd, void *buf, size_t len) {
-  char *p = buf;
-  while (len > 0) {
-    const ssize_t k = read(fd, p, len);
-    if (k < 0 && errno == EINTR) continue;
-    if (k <= 0) return 0;
-    p += k;
-    len -= (size_t)k;
-  }
-  return 1;
-}
-
-/** The arrays of struct io_ics, with the bytes per particle of each. */
-#define ICS_ARRAYS(ics)                                                                     \
-  {{(void **)&(ics)->id, sizeof(int64_t)}, {(void **)&(ics)->x, 3 * sizeof(double)},        \
-   {(void **)&(ics)->v, 3 * sizeof(double)}, {(void **)&(ics)->m, sizeof(double)},          \
-   {(void **)&(ics)->h, sizeof(double)}, {(void **)&(ics)->u, sizeof(double)}}
-
-/** @brief In a child process: read the ICs and send status, message and arrays to @p fd. */
-static void send_ics(int fd, const char *path) {
-  struct io_ics c;
-  char m[MSG_LEN] = "";
-  const int status = io_read_ics(path, &c, m, sizeof m);
-  int ok = write_all(fd, &status, sizeof status) && write_all(fd, m, sizeof m);
-  if (ok && status == REFSPH_OK) {
-    struct { void **a; size_t size; } arrays[] = ICS_ARRAYS(&c);
-    ok = write_all(fd, &c, sizeof c);
-    for (size_t k = 0; ok && k < sizeof arrays / sizeof arrays[0]; k++)
-      ok = write_all(fd, *arrays[k].a, c.n * arrays[k].size);
-    const struct io_field *t = io_field_table(NULL);
-    for (int k = 0; ok && c.restart && k < IO_FIELD_COUNT; k++)
-      if (io_is_restart_row(k))
-        ok = write_all(fd, c.field[k], c.n * (size_t)t[k].components * sizeof(double));
-  }
-  _exit(ok ? 0 : 1);
-}
-
-/** @brief In this process: receive what send_ics sent. @return 1, or 0 if it broke off. */
-static int receive_ics(int fd, struct io_ics *ics, int *status, char *m) {
-  if (!read_all(fd, status, sizeof *status) || !read_all(fd, m, MSG_LEN)) return 0;
-  m[MSG_LEN - 1] = '\0';
-  if (*status != REFSPH_OK) return 1;
-  if (!read_all(fd, ics, sizeof *ics)) return 0;
-  struct { void **a; size_t size; } arrays[] = ICS_ARRAYS(ics);
-  const size_t count = sizeof arrays / sizeof arrays[0];
-  for (size_t k = 0; k < count; k++) *arrays[k].a = NULL;
-  for (int k = 0; k < IO_FIELD_COUNT; k++) ics->field[k] = NULL; /* the child's pointers */
-  int ok = 1;
-  for (size_t k = 0; ok && k < count; k++) {
-    *arrays[k].a = malloc(ics->n * arrays[k].size);
-    ok = *arrays[k].a != NULL && read_all(fd, *arrays[k].a, ics->n * arrays[k].size);
-  }
-  const struct io_field *t = io_field_table(NULL);
-  for (int k = 0; ok && ics->restart && k < IO_FIELD_COUNT; k++) {
-    if (!io_is_restart_row(k)) continue;
-    const size_t bytes = ics->n * (size_t)t[k].components * sizeof(double);
-    ics->field[k] = malloc(bytes);
-    ok = ics->field[k] != NULL && read_all(fd, ics->field[k], bytes);
-  }
-  if (!ok) io_ics_clean(ics);
-  return ok;
-}
-
-/**
- * @brief io_read_ics in a child process, the result sent back through a pipe.
- *
- * A corrupted file can make libhdf5 corrupt its own heap (fuzz_io.c keeps such an
- * input), which the C library cannot report and which aborts the process at some
- * later allocation. Reading in a child keeps that out of this process: the child
- * sends the status, the message and the arrays and exits; if it dies first, the file
- * gets a one-line message and exit 2, never a crash of refsph.
- */
-static int read_ics_guarded(const char *path, struct io_ics *ics, char *msg, size_t len) {
-  int fds[2];
-  if (pipe(fds) != 0) return io_read_ics(path, ics, msg, len);
-  fflush(NULL);
-  const pid_t pid = fork();
-  if (pid < 0) {
-    close(fds[0]);
-    close(fds[1]);
-    return io_read_ics(path, ics, msg, len);
-  }
-  if (pid == 0) {
-    close(fds[0]);
-    send_ics(fds[1], path);
-  }
-  close(fds[1]);
-  int status = REFSPH_EIO, st = 0;
-  char m[MSG_LEN];
-  const int ok = receive_ics(fds[0], ics, &status, m);
-  close(fds[0]);
-  while (waitpid(pid, &st, 0) < 0 && errno == EINTR) continue;
-  if (!ok) {
-    if (WIFSIGNALED(st))
-      snprintf(msg, len, "%.900s: the HDF5 library crashed reading it (signal %d): the "
-               "file is corrupted", path, WTERMSIG(st));
-    else
-      snprintf(msg, len, "%.900s: could not be read (the reading process stopped)", path);
-    return REFSPH_EIO;
-  }
-  if (status != REFSPH_OK) snprintf(msg, len, "%s", m);
-  return status;
-}
-
 /** @brief Report @p msg on stderr and return @p code. */
 static int fail(int code, const char *msg) {
   fprintf(stderr, "refsph: %s\n", msg);
   return code;
-}
-
-/** @brief Whether one of the --set options names parameter @p name. */
-static int set_given(const struct options *o, const char *name) {
-  const size_t len = strlen(name);
-  for (int k = 0; k < o->nsets; k++)
-    if (strncmp(o->sets[k], name, len) == 0 && o->sets[k][len] == '=') return 1;
-  return 0;
 }
 
 /**

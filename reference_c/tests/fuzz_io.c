@@ -32,7 +32,7 @@
  * class anywhere; some later corrupted object headers (e.g. flip 329 of 400) make
  * libhdf5 corrupt its own heap and glibc abort ("corrupted double-linked list")
  * inside H5Aexists. That is a libhdf5 bug no reader can catch in-process, so refsph
- * reads its initial conditions in a child process (main.c read_ics_guarded) and
+ * reads its initial conditions in a child process (refsph_ics.c read_ics_guarded) and
  * exits 2 on such a file.
  *
  * Each input is read in a forked child (with an alarm against hangs), which checks

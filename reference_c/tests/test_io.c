@@ -590,6 +590,9 @@ static void test_snapshot_roundtrip(void) {
   CHECK(get_attr_s(file, "/Header", "OutputType", str, sizeof str) == 0 &&
             strcmp(str, "FullVolume") == 0,
         "Header OutputType");
+  CHECK(get_attr_s(file, "/Header", "OutputPrecision", str, sizeof str) == 0 &&
+            strcmp(str, "float64") == 0,
+        "Header OutputPrecision");
   static const char *un[5] = {"Unit mass in cgs (U_M)", "Unit length in cgs (U_L)",
                               "Unit time in cgs (U_t)", "Unit current in cgs (U_I)",
                               "Unit temperature in cgs (U_T)"};
@@ -667,6 +670,84 @@ static void test_snapshot_roundtrip(void) {
   free(ent);
 out:
   CHECK(ics_open_objects() == 0, "snapshot checks left HDF5 objects open");
+  snap_free(&d);
+}
+
+/** @brief Storage size of dataset @p name if it is floating point, else 0. */
+static size_t float_size(hid_t file, const char *name) {
+  hid_t d = H5Dopen2(file, name, H5P_DEFAULT);
+  hid_t ty = d >= 0 ? H5Dget_type(d) : H5I_INVALID_HID;
+  const size_t size = ty >= 0 && H5Tget_class(ty) == H5T_FLOAT ? H5Tget_size(ty) : 0;
+  if (ty >= 0) H5Tclose(ty);
+  if (d >= 0) H5Dclose(d);
+  return size;
+}
+
+/**
+ * @brief IO_PRECISION_FLOAT32 (refsph --output-precision float32): every floating-point
+ * dataset but Coordinates is float32, each value the double rounded to nearest; ids,
+ * bins and attributes unchanged; not a restart file, but initial conditions.
+ */
+static void test_snapshot_float32(void) {
+  struct snap_data d;
+  struct io_snapshot s;
+  const size_t n = 40;
+  snap_make(&d, &s, n, 3);
+  for (size_t i = 0; i < n; i++) d.f[IO_FIELD_RHO][i] = 1.0 / 3.0 + (double)i;  /* inexact */
+  s.precision = IO_PRECISION_FLOAT32;
+  const char *p = tpath("snapshot_float32.hdf5");
+  char msg[512] = "", str[64];
+  CHECK(io_write_snapshot(p, &s, msg, sizeof msg) == REFSPH_OK, "float32 write: %s", msg);
+  hid_t file = H5Fopen(p, H5F_ACC_RDONLY, H5P_DEFAULT);
+  CHECK(file >= 0, "cannot reopen the float32 snapshot");
+  if (file < 0) goto out;
+  size_t nt;
+  const struct io_field *t = io_field_table(&nt);
+  double *buf = malloc(3 * n * sizeof *buf);
+  for (size_t k = 0; k < nt; k++) {
+    char dname[96];
+    snprintf(dname, sizeof dname, "/PartType0/%s", t[k].dataset);
+    const size_t want_size = t[k].type != IO_TYPE_DOUBLE ? 0 : k == IO_FIELD_X ? 8 : 4;
+    CHECK(float_size(file, dname) == want_size, "%s: stored as %zu-byte floats, want %zu",
+          dname, float_size(file, dname), want_size);
+    CHECK(get_dataset(file, dname, buf) == 0, "%s: cannot read", dname);
+    int bad = 0;
+    for (size_t i = 0; i < n * (size_t)t[k].components; i++) {
+      double want = k == IO_FIELD_ID ? (double)d.id[i]
+                    : k == IO_FIELD_ENTROPY
+                        ? (s.params.gamma - 1) * d.f[IO_FIELD_U][i] *
+                              pow(d.f[IO_FIELD_RHO][i], 1 - s.params.gamma)
+                        : d.f[k][i];
+      if (want_size == 4) want = (double)(float)want;
+      bad |= buf[i] != want;
+    }
+    CHECK(!bad, "%s: values are not the doubles rounded to float32", dname);
+  }
+  free(buf);
+  double hv[3];
+  CHECK(get_attr_s(file, "/Header", "OutputPrecision", str, sizeof str) == 0 &&
+            strcmp(str, "float32") == 0,
+        "Header OutputPrecision of a float32 snapshot");
+  CHECK(get_attr(file, "/Header", "BoxSize", hv, 3) == 0 && hv[2] == 4 &&
+            get_attr(file, "/Header", "TimeStep", hv, 1) == 0 && hv[0] == 0.0625,
+        "float32 snapshot header attributes");
+  H5Fclose(file);
+  CHECK(!io_is_restart(p), "a float32 snapshot is a restart file");
+  struct io_ics ics;
+  CHECK(io_read_ics(p, &ics, msg, sizeof msg) == REFSPH_OK, "float32 snapshot as ICs: %s", msg);
+  int bad = ics.restart != 0 || ics.n != n || ics.time != 0.375;
+  for (size_t i = 0; !bad && i < n; i++)
+    bad = ics.x[3 * i] != d.f[IO_FIELD_X][3 * i] ||
+          ics.m[i] != (double)(float)d.f[IO_FIELD_M][i] ||
+          ics.v[3 * i] != (double)(float)d.f[IO_FIELD_V_SNAPSHOT][3 * i];
+  CHECK(!bad, "float32 snapshot read back as ICs wrong (or as a restart)");
+  io_ics_clean(&ics);
+  s.precision = 7;
+  CHECK(io_write_snapshot(tpath("bad_precision.hdf5"), &s, msg, sizeof msg) == REFSPH_EINVAL &&
+            strstr(msg, "precision") && !exists(tpath("bad_precision.hdf5")),
+        "bad precision: %s", msg);
+out:
+  CHECK(ics_open_objects() == 0, "float32 checks left HDF5 objects open");
   snap_free(&d);
 }
 
@@ -848,6 +929,7 @@ int main(void) {
   test_read_bad_files();
   test_read_bad_content();
   test_snapshot_roundtrip();
+  test_snapshot_float32();
   test_snapshot_atomic();
   test_restart_bad();
   nftw(tmpdir, rm_cb, 16, FTW_DEPTH | FTW_PHYS);
