@@ -143,6 +143,7 @@ def cmd_run(args) -> int:
         outdir=Path(args.output), units=meta.get("units"), progress=not args.quiet,
         overwrite=args.overwrite, command=" ".join(["jaxsph"] + list(args.argv)),
         restart=bool(meta.get("restart")), log=args.log, time_end=time_end,
+        output_precision=args.output_precision,
     )
     c = result.conservation
     print(f"{result.n_steps} steps ({result.updates} particle updates) to t = {result.t:.6g} "
@@ -296,6 +297,11 @@ def _add_run(sub):
     sp.add_argument("--log", metavar="FILE",
                     help="step log: one line per step (step, time, dt, smallest and largest "
                          "active bin, active particles, wake-ups), as SWIFT's timesteps.txt")
+    sp.add_argument("--output-precision", choices=("float32", "float64"), default="float64",
+                    help="snapshot storage (default float64): float32 writes every "
+                         "floating-point particle dataset except Coordinates as 32-bit "
+                         "floats (rounded to nearest), as SWIFT does; such a snapshot is no "
+                         "restart file (--ics reads it as initial conditions)")
     sp.set_defaults(func=cmd_run)
 
 

@@ -506,7 +506,7 @@ class StepLog:
 def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads=1,
         mode="symmetric", snapshots=2, outdir=None, units=None, progress=True,
         desc="run", overwrite=False, command=None, restart=False, log=None,
-        time_end=None) -> RunResult:
+        time_end=None, output_precision="float64") -> RunResult:
     """Initialise and run a state to ``t_end`` or for ``steps`` steps.
 
     Parameters
@@ -549,6 +549,10 @@ def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads
         Write the step log there (`StepLog`).
     time_end : float, optional
         With time bins and ``steps``: the end of the time line (default ``t_end``).
+    output_precision : {"float64", "float32"}
+        Storage of the snapshots' floating-point particle datasets
+        (`jaxsph.io.write_snapshot` ``precision``; float32 snapshots are no
+        restart files).
 
     Returns
     -------
@@ -564,6 +568,9 @@ def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads
                              threads=threads)
     if snapshots > 0 and outdir is None:
         raise ValueError("snapshots need an output directory")
+    if output_precision not in ("float64", "float32"):
+        raise InputError(f"output precision is {output_precision!r}, must be 'float32' or "
+                         "'float64'", field="precision")
     params = params.check()
     if params.integrator == "bins":
         if dt is not None:
@@ -578,14 +585,15 @@ def run(state, params, *, engine="jax", t_end=None, steps=None, dt=None, threads
         return _run(state, params, out, engine=engine, t_end=t_end, steps=steps, dt=dt,
                     threads=threads, mode=mode, snapshots=snapshots, units=units,
                     progress=progress, desc=desc, command=command, restart=restart, log=log,
-                    time_end=time_end)
+                    time_end=time_end, output_precision=output_precision)
     finally:
         if out is not None:
             out.release()
 
 
 def _run(state, params, out, *, engine, t_end, steps, dt, threads, mode, snapshots, units,
-         progress, desc, command, restart=False, log=None, time_end=None) -> RunResult:
+         progress, desc, command, restart=False, log=None, time_end=None,
+         output_precision="float64") -> RunResult:
     from jaxsph import __version__, io
 
     wall0 = time.perf_counter()
@@ -619,7 +627,8 @@ def _run(state, params, out, *, engine, t_end, steps, dt, threads, mode, snapsho
     def write(index):
         index += first_index
         path = io.snapshot_path(out.dir, index)
-        io.write_snapshot(path, stepper.final_state(), params, units=units, code=code)
+        io.write_snapshot(path, stepper.final_state(), params, units=units, code=code,
+                          precision=output_precision)
         stepper.after_output()
         written.append(path)
         manifest["files"].append(dict(name=os.path.basename(path), t=stepper.t))

@@ -295,6 +295,61 @@ def test_restart_file_predicate(tmp_path):
         assert not meta["restart"]
 
 
+def test_float32_snapshot(tmp_path):
+    """precision="float32" (SWIFT's storage): the float datasets but Coordinates are the
+    float64 ones rounded to float32; ids, bins, attributes unchanged; no restart file."""
+    state, params = restart_state()
+    double, single = tmp_path / "d.hdf5", tmp_path / "f.hdf5"
+    io.write_snapshot(double, state, params)
+    io.write_snapshot(single, state, params, precision="float32")
+    with h5py.File(double, "r") as fd, h5py.File(single, "r") as fs:
+        assert fd["Header"].attrs["OutputPrecision"] == b"float64"
+        assert fs["Header"].attrs["OutputPrecision"] == b"float32"
+        assert sorted(fd["Header"].attrs) == sorted(fs["Header"].attrs)
+        for name in fd["PartType0"]:
+            a, b = fd["PartType0"][name][()], fs["PartType0"][name][()]
+            want = a.astype(np.float32) if a.dtype == np.float64 and name != "Coordinates" else a
+            assert b.dtype == want.dtype, name
+            np.testing.assert_array_equal(b, want, err_msg=name)
+    assert io.is_restart_file(double) and not io.is_restart_file(single)
+    back, meta = io.read_snapshot(single)
+    assert not meta["restart"]
+    np.testing.assert_array_equal(np.asarray(back.x), np.asarray(state.x))
+    rho = np.asarray(back.rho)
+    assert rho.dtype == np.float64
+    np.testing.assert_array_equal(rho, np.asarray(state.rho).astype(np.float32))
+    with pytest.raises(writers.InputError, match="precision"):
+        io.write_snapshot(tmp_path / "x.hdf5", state, params, precision="float16")
+    assert not (tmp_path / "x.hdf5").exists()
+
+
+def test_jaxsph_run_output_precision(tmp_path, capsys):
+    """jaxsph run --output-precision float32; its snapshot is --ics for a fresh run."""
+    from jaxsph.cli import main
+
+    swiftsimio = pytest.importorskip("swiftsimio")
+    common = ["--engine", "c", "--steps", "2", "--set", "integrator=global", "--quiet"]
+    assert main(["run", "sod_1d", *common, "-o", str(tmp_path / "a"),
+                 "--output-precision", "float32"]) == 0
+    snap = tmp_path / "a" / "snapshot_0001.hdf5"
+    with h5py.File(snap, "r") as f:
+        assert f["Header"].attrs["OutputPrecision"] == b"float32"
+        assert f["PartType0/Densities"].dtype == np.float32
+        assert f["PartType0/Coordinates"].dtype == np.float64
+    assert swiftsimio.load(str(snap)).gas.densities.dtype == np.float32
+    assert not io.is_restart_file(snap)
+    assert main(["run", "--ics", str(snap), *common, "-o", str(tmp_path / "b")]) == 0
+    with h5py.File(tmp_path / "b" / "snapshot_0000.hdf5", "r") as f:
+        assert f["Header"].attrs["OutputPrecision"] == b"float64"
+        assert f["PartType0/Densities"].dtype == np.float64
+    capsys.readouterr()
+    assert main(["run", "sod_1d", *common, "-o", str(tmp_path / "c"),
+                 "--output-precision", "half"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("jaxsph: error:") and "--output-precision" in err
+    assert not (tmp_path / "c").exists()
+
+
 @pytest.mark.parametrize("mutate, words", [
     (lambda f: f["PartType0/PredictedVelocities"].__setitem__((3, 0), np.nan),
      ["/PartType0/PredictedVelocities", "particle"]),

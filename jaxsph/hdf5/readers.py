@@ -446,8 +446,11 @@ def is_restart_file(path) -> bool:
     attributes ``Integrator``, ``IntegerTime``, ``TimeLineBegin``, ``TimeLineEnd``
     and ``TimeStep``; both engines write one at every output, and a run given one
     as initial conditions continues from it without initialising (the C twin is
-    ``io_is_restart`` of ``reference_c/src/io.h``). Only the names are looked at:
-    `read_snapshot` checks the values. A file that cannot be opened is not one.
+    ``io_is_restart`` of ``reference_c/src/io.h``). Only the names and the storage
+    types are looked at: `read_snapshot` checks the values. The floating-point
+    datasets must be stored in 64 bits: a snapshot written with
+    ``precision="float32"`` (``/Header OutputPrecision``) has lost bits and is
+    read as initial conditions instead. A file that cannot be opened is not one.
     """
     import h5py
 
@@ -456,10 +459,25 @@ def is_restart_file(path) -> bool:
             hdr, gas = f.get("Header"), f.get(GAS_GROUP)
             if not isinstance(hdr, h5py.Group) or not isinstance(gas, h5py.Group):
                 return False
-            return (all(name in hdr.attrs for name in RESTART_ATTRS)
-                    and all(row.dataset in gas for row in HDF5_FIELDS))
+            return _restart_layout(hdr, gas)
     except _LIBRARY_ERRORS:
         return False
+
+
+def _restart_layout(hdr, gas) -> bool:
+    """Whether ``/Header`` and ``/PartType0`` have the restart layout (`is_restart_file`)."""
+    import h5py
+
+    if not all(name in hdr.attrs for name in RESTART_ATTRS):
+        return False
+    for row in HDF5_FIELDS:
+        if row.dataset not in gas:
+            return False
+        ds = gas[row.dataset]
+        if (row.dtype == "f8" and isinstance(ds, h5py.Dataset) and ds.dtype.kind == "f"
+                and ds.dtype.itemsize < 8):
+            return False  # a float32 snapshot (OutputPrecision): not the exact state
+    return True
 
 
 def _read_restart_header(path, hdr) -> dict:
@@ -544,7 +562,8 @@ def read_snapshot(path):
     ``TimeStep`` (default inf), ``ErrorCode`` (default 0), ``IntegerTime``
     (default 0), ``TimeLineBegin`` and ``TimeLineEnd`` (default NaN). A file
     written by `write_snapshot` gives the state back exactly; it is a restart file
-    (`is_restart_file`).
+    (`is_restart_file`). A ``precision="float32"`` snapshot reads too (its values
+    converted to float64), and is no restart file.
 
     Parameters
     ----------
@@ -594,8 +613,7 @@ def read_snapshot(path):
         err = err[0]
         line = _read_restart_header(path, hdr["header"])
         with _guard(path, "/Header"):
-            restart = (all(name in hdr["header"].attrs for name in RESTART_ATTRS)
-                       and all(row.dataset in gas for row in HDF5_FIELDS))
+            restart = _restart_layout(hdr["header"], gas)
     state = State.from_arrays(a["x"], a["v"], a["m"], a["h"], a["u"], id=a["id"], t=hdr["time"],
                               **derived)
     state = state.replace(dt=jnp.asarray(dt, dtype=jnp.float64),

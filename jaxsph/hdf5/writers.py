@@ -36,6 +36,8 @@ from jaxsph.oracle.state import PARAM_DEFAULTS
 from jaxsph.units import CGS, UnitSystem
 
 _KERNEL_NAMES = {"cubic_spline": "Cubic spline (M4)", "wendland_c2": "Wendland C2"}
+#: Snapshot output precisions (``/Header OutputPrecision``; ``refsph --output-precision``).
+OUTPUT_PRECISIONS = ("float64", "float32")
 _SCHEME = "Minimal version of SPH (e.g. Price 2010)"  # SWIFT's words, also the C engine's
 
 
@@ -159,7 +161,7 @@ def write_ics(path, state, box, dim: int, units: UnitSystem | None = None,
 
 def write_snapshot(path, state, params, *, time: float | None = None,
                    units: UnitSystem | None = None, code: str = "jaxsph",
-                   parameters: dict | None = None) -> None:
+                   parameters: dict | None = None, precision: str = "float64") -> None:
     """Write a snapshot that SWIFT's tools and ``swiftsimio.load`` read (``formats.md``).
 
     Every particle field of ``state`` is written (the table `HDF5_FIELDS`),
@@ -173,6 +175,13 @@ def write_snapshot(path, state, params, *, time: float | None = None,
     (`jaxsph.hdf5.readers.is_restart_file`) and `read_snapshot` gives the state
     back exactly. The values are written as they are (no check), so that the
     last snapshot of a failed run can still be inspected.
+
+    With ``precision="float32"`` (SWIFT's convention) every floating-point
+    particle dataset except ``Coordinates`` is stored as 32-bit floats, each
+    float64 value rounded to nearest (``astype(np.float32)``, as the C engine's
+    ``io_write.c`` rounds); integer datasets and all attributes are unchanged and
+    ``/Header OutputPrecision`` says ``"float32"``. Such a file is not a restart
+    file: a run given it starts from it as from initial conditions.
 
     Parameters
     ----------
@@ -192,7 +201,13 @@ def write_snapshot(path, state, params, *, time: float | None = None,
     parameters : dict, optional
         Further run parameters (case, t_end, engine, ...) for ``/Parameters``;
         values are numbers, strings or arrays and override same-named entries.
+    precision : {"float64", "float32"}
+        Storage of the floating-point particle datasets (``Coordinates`` stay
+        float64), recorded as ``/Header OutputPrecision``.
     """
+    if precision not in OUTPUT_PRECISIONS:
+        raise InputError(f"output precision is {precision!r}, must be 'float32' or 'float64'",
+                         field="precision")
     units = CGS if units is None else units
     arrs = _state_arrays(state)
     box = checks.check_box(params.box)
@@ -205,11 +220,12 @@ def write_snapshot(path, state, params, *, time: float | None = None,
     with _h5_file(path) as f:
         hdr = _write_header(f, arrs["x"].shape[0], box, dim, time)
         _write_snapshot_header(hdr, code, arrs, integrator)
+        hdr.attrs["OutputPrecision"] = _text(precision)
         _write_units(f, units)
         f.create_group("Cosmology").attrs["Cosmological run"] = _arr1(0, np.int32)
         _write_hydro_scheme(f.create_group("HydroScheme"), params)
         _write_parameters(f.create_group("Parameters"), params, parameters)
-        _write_gas(f, arrs, units, gamma, snapshot=True)
+        _write_gas(f, arrs, units, gamma, snapshot=True, precision=precision)
 
 
 def snapshot_velocities(arrs: dict, integrator: str) -> np.ndarray:
@@ -274,16 +290,20 @@ def _write_snapshot_header(hdr, code: str, arrs: dict, integrator: str) -> None:
     hdr.attrs["TimeLineEnd"] = _arr1(arrs["time_end"])
 
 
-def _write_gas(f, arrs: dict, units: UnitSystem, gamma: float, snapshot: bool) -> None:
+def _write_gas(f, arrs: dict, units: UnitSystem, gamma: float, snapshot: bool,
+               precision: str = "float64") -> None:
     """Write ``/PartType0``: every row of the table (snapshot) or the IC rows by IC name.
 
     A snapshot also gets SWIFT's alias ``/GasParticles``, a soft link to the group.
+    ``precision="float32"``: the float rows except ``Coordinates`` as float32.
     """
     import h5py
 
     gas = f.create_group(GAS_GROUP)
     for row in HDF5_FIELDS if snapshot else IC_ROWS:
         data = arrs[row.field].astype(np.dtype(row.dtype))
+        if precision == "float32" and data.dtype == np.float64 and row.field != "x":
+            data = data.astype(np.float32)  # round to nearest, as io_write.c's (float) casts
         write_dataset(gas, row, row.dataset if snapshot else row.ic_dataset, data, units, gamma)
     if snapshot:
         f["GasParticles"] = h5py.SoftLink(f"/{GAS_GROUP}")
