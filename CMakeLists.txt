@@ -8,5 +8,5 @@ add_subdirectory(reference_c)
 
 if(DEFINED SKBUILD)
   # The gate thresholds travel with the package so `jaxsph validate` works from a wheel.
-  install(FILES validation/thresholds.toml DESTINATION jaxsph)
+  install(FILES validation/thresholds.toml validation/precision_model.toml DESTINATION jaxsph)
 endif()

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsph.external.command import ExternalEngineError
+
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
 
 
@@ -156,6 +158,11 @@ def cmd_validate(args) -> int:
     """Run cases to their end times and check them against the exact solutions."""
     from jaxsph import validate
 
+    if args.snapshot:
+        return _validate_snapshot(args)
+    if args.case_name:
+        raise UsageError("--case names the case of a --snapshot; give the CASE to run as "
+                         "the argument")
     if args.all:
         engines = validate.ENGINES if args.engine is None else (args.engine,)
         ok = validate.validate_all(Path(args.output), size=args.size, progress=not args.quiet,
@@ -172,10 +179,89 @@ def cmd_validate(args) -> int:
     return EXIT_OK if report.passed else EXIT_CHECK_FAILED
 
 
+def _validate_snapshot(args) -> int:
+    """``validate --snapshot FILE``: gate another code's snapshot."""
+    from jaxsph.validate.snapshot import validate_snapshot
+
+    if args.all:
+        raise UsageError("give --snapshot FILE or --all, not both")
+    if args.case and args.case_name and args.case != args.case_name:
+        raise UsageError(f"two cases given: {args.case} and --case {args.case_name}")
+    if args.set:
+        raise UsageError("--set changes a run's parameters; a --snapshot is not run")
+    report = validate_snapshot(args.snapshot, case=args.case_name or args.case,
+                               outdir=Path(args.output))
+    print(report.summary())
+    return EXIT_OK if report.passed else EXIT_CHECK_FAILED
+
+
+#: crosscheck options that belong to --engine-cmd (with their argparse defaults).
+_ENGINE_CMD_ONLY = {"one_step": False, "precision": None, "h_tolerance": None,
+                    "timeout": None, "workdir": None, "integrator": None,
+                    "reference_engine": None}
+
+
+def _crosscheck_external(args) -> int:
+    """``crosscheck --engine-cmd``: an external engine against the oracle."""
+    from jaxsph.external import command, freerun, onestep
+    from jaxsph.external.precision import PrecisionModel
+
+    if args.one_step and args.free:
+        raise UsageError("give --one-step or --free, not both")
+    if args.steps is not None:
+        raise UsageError("--steps: an external engine is compared after one step (--one-step) "
+                         "or at the end time (--free)")
+    for name in ("timeout",):
+        val = getattr(args, name)
+        if val is not None and not (math.isfinite(val) and val > 0):
+            raise UsageError(f"--timeout is {val}, must be a number of seconds > 0")
+    command.placeholders_of(args.engine_cmd)
+    if args.report:
+        from jaxsph import crosscheck
+
+        crosscheck.check_report_path(args.report)
+    model = PrecisionModel(args.precision or "float32",
+                           1e-4 if args.h_tolerance is None else args.h_tolerance)
+    state, params, info, meta = _load_input(args)
+    label = (f"{info.name} {info.size}" if info is not None else str(args.ics))
+    common = dict(model=model, threads=args.threads,
+                  timeout=args.timeout or command.DEFAULT_TIMEOUT, workdir=args.workdir,
+                  ics_file=args.ics, label=label)
+    if args.workdir:
+        Path(args.workdir).mkdir(parents=True, exist_ok=True)
+    if args.free:
+        if args.dt is not None:
+            raise UsageError("--dt is the step of --one-step; a free run takes the engine's own "
+                             "steps")
+        report = freerun.run(state, params, info, meta.get("units"), args.engine_cmd,
+                             t_end=args.t_end, integrator=args.integrator or "bins",
+                             reference_engine=args.reference_engine or "jax",
+                             progress=not args.quiet, **common)
+    else:
+        if args.t_end is not None:
+            raise UsageError("--t-end: one step ends at t0 + dt (give --dt); --t-end is for "
+                             "--free")
+        if args.reference_engine is not None:
+            raise UsageError("--reference-engine is for --free: the oracle takes the one step")
+        if args.dt is not None and not (math.isfinite(args.dt) and args.dt > 0):
+            raise UsageError(f"--dt is {args.dt}, must be a number > 0")
+        report = onestep.run(state, params, info, meta.get("units"), args.engine_cmd,
+                             dt=args.dt, integrator=args.integrator or "bins", **common)
+    if args.report:
+        report.write_json(args.report)
+    print(report.summary())
+    return EXIT_OK if report.passed else EXIT_CHECK_FAILED
+
+
 def cmd_crosscheck(args) -> int:
-    """Step-by-step comparison of the C engine with the oracle."""
+    """Step-by-step comparison of the C engine (or ``--engine-cmd``) with the oracle."""
     from jaxsph import checks, crosscheck
 
+    if args.engine_cmd:
+        return _crosscheck_external(args)
+    given = [k for k, default in _ENGINE_CMD_ONLY.items() if getattr(args, k) != default]
+    if given:
+        raise UsageError(f"--{given[0].replace('_', '-')} needs --engine-cmd")
     checks.check_run_options(t_end=args.t_end, steps=args.steps, dt=args.dt,
                              threads=args.threads)
     if args.rtol is not None and not (math.isfinite(args.rtol) and args.rtol > 0):
@@ -318,14 +404,44 @@ def _add_crosscheck(sub):
     g.add_argument("--free", action="store_true", help="independent trajectories")
     sp.add_argument("--rtol", type=float, default=None,
                     help="tolerance (default 1e-10 lockstep, 1e-8 divergence report free)")
-    sp.add_argument("--dt", type=float, default=None, help="fixed time step")
+    sp.add_argument("--dt", type=float, default=None,
+                    help="fixed time step (with --engine-cmd: the one step's size; default "
+                         "half the ICs' smallest CFL step)")
     sp.add_argument("--report", metavar="FILE.json")
+    ext = sp.add_argument_group(
+        "external engine", "check another SPH code (docs/validating-your-code.md): it reads "
+        "the suite's ICs and writes SWIFT-format snapshots")
+    ext.add_argument("--engine-cmd", metavar="CMD",
+                     help="shell command with placeholders {ics} {out} {params} {t_begin} "
+                          "{t_end} {dt} {threads}; one step by default, --free for a run to "
+                          "the end time")
+    ext.add_argument("--one-step", action="store_true",
+                     help="one step of --dt from the ICs against the oracle's (default)")
+    ext.add_argument("--precision", choices=("float32", "float64"), default=None,
+                     help="the engine's floating-point precision (default float32)")
+    ext.add_argument("--h-tolerance", type=float, default=None, metavar="TOL",
+                     help="the engine's relative h tolerance (default 1e-4, SWIFT's)")
+    ext.add_argument("--integrator", choices=("bins", "global"), default=None,
+                     help="how the engine steps (default bins, as SWIFT): --free runs the "
+                          "oracle with it; it also sets what the snapshot's Velocities are")
+    ext.add_argument("--reference-engine", choices=("jax", "c"), default=None,
+                     help="--free: the suite's engine for the reference run (default jax)")
+    ext.add_argument("--timeout", type=float, default=None, metavar="S",
+                     help="wall-clock limit of the engine's run, s (default 3600)")
+    ext.add_argument("--workdir", metavar="DIR",
+                     help="keep the ICs, parameter file, snapshots and engine.log there "
+                          "(default a temporary directory)")
     sp.set_defaults(func=cmd_crosscheck)
 
 
 def _add_validate(sub):
     sp = sub.add_parser("validate", help="run a case and check it against the exact solution")
     sp.add_argument("case", nargs="?")
+    sp.add_argument("--snapshot", metavar="FILE",
+                    help="gate this SWIFT-format snapshot of any code (at the case's end "
+                         "time) instead of running the case")
+    sp.add_argument("--case", dest="case_name", metavar="CASE",
+                    help="with --snapshot: the case (default: recognised from the file)")
     sp.add_argument("--all", action="store_true",
                     help="every case on both engines (or on --engine only)")
     sp.add_argument("--engine", choices=("jax", "c"), default=None,
@@ -381,6 +497,13 @@ def main(argv=None) -> int:
         return args.func(args)
     except UsageError as exc:
         print(f"jaxsph: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except ExternalEngineError as exc:     # the message, then the engine's stderr tail
+        print(f"jaxsph: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        if exc.stderr_tail:
+            print("  the engine's stderr ends:", file=sys.stderr)
+            print("\n".join("  | " + line for line in exc.stderr_tail.splitlines()),
+                  file=sys.stderr)
         return EXIT_USAGE
     except (ValueError, KeyError, FileNotFoundError, OSError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
