@@ -298,3 +298,18 @@ def test_one_step_through_a_swift_parameter_file(capsys, refsph, monkeypatch, tm
     dt = float(text.split("dt = ")[1].split(";")[0])
     assert dt == 2.0 ** round(np.log2(dt))                  # a step SWIFT takes exactly
     assert f"dt_max:     {dt!r}" in yml and f"time_end:   {dt!r}" in yml
+
+
+def test_one_step_from_an_ic_file(capsys, refsph, tmp_path):
+    """--ics FILE: the engine reads the user's file itself; no case, so --free needs --t-end."""
+    ics = tmp_path / "mine.hdf5"
+    assert main(["ics", "sod_1d", "-o", str(ics)]) == 0
+    capsys.readouterr()
+    cmd = refsph_cmd(refsph, "float32", 1e-4, "--set dt_max={dt}")
+    assert main(["crosscheck", "--ics", str(ics), "--quiet", "--dt", repr(DT),
+                 "--engine-cmd", cmd]) == 0
+    out = capsys.readouterr().out
+    assert str(ics) in out and "PASSED" in out
+    assert main(["crosscheck", "--ics", str(ics), "--free", "--quiet", "--engine-cmd",
+                 cmd]) == 2
+    assert "needs --t-end" in capsys.readouterr().err

@@ -41,7 +41,7 @@ def evaluate(case: str, values: dict, thresholds: dict) -> list:
     else:
         rows = sedov_gates.gates(m, thresholds)
     cons = {k: values[k] for k in CONSERVATION}
-    return rows + validate._conservation_gates(cons, thresholds)
+    return rows + validate.conservation_gates(cons, thresholds)
 
 
 def ops(case: str, thresholds: dict) -> dict:

@@ -74,7 +74,7 @@ def one_step(case, size, exe, threads):
     return out
 
 
-def free_runs(case, size, exe, threads):
+def free_runs(case, size, exe, threads, variants=None):
     from jaxsph import cases
     from jaxsph.external.freerun import COMPARED, relative_l1
     from jaxsph.external.launch import launch
@@ -86,6 +86,8 @@ def free_runs(case, size, exe, threads):
         p = params.replace(integrator=integ)
         ref = None
         for name, (prec, htol) in FREE_VARIANTS.items():
+            if variants and name not in variants and name != "f64":
+                continue
             t0 = time.perf_counter()
             with tempfile.TemporaryDirectory() as tmp:
                 run = launch(refsph_cmd(exe, prec, htol, f"--set integrator={integ}"), state, p,
@@ -200,6 +202,8 @@ def main() -> int:
     ap.add_argument("--free-only", action="store_true")
     ap.add_argument("--one-step-only", action="store_true")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--variants", nargs="+", default=None, choices=list(FREE_VARIANTS),
+                    help="free-run variants besides the f64 reference (default all)")
     ap.add_argument("--emit", metavar="RESULTS.json", nargs="+", default=None,
                     help="print the TOML tables from earlier --json results")
     args = ap.parse_args()
@@ -216,7 +220,7 @@ def main() -> int:
         if not args.free_only:
             result[case]["one_step"] = one_step(case, args.size, exe, args.threads)
         if not args.one_step_only:
-            result[case]["free"] = free_runs(case, args.size, exe, args.threads)
+            result[case]["free"] = free_runs(case, args.size, exe, args.threads, args.variants)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1))
     return 0

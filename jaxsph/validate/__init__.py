@@ -45,6 +45,22 @@ class CaseReport:
         """True when every gate passes."""
         return all(g.passed for g in self.gates)
 
+    def write_files(self, outdir, final: dict, prob, t: float) -> None:
+        """Write ``<case>.ecsv`` (the gates) and ``<case>.png`` into ``outdir``.
+
+        The PNG draws the profiles of the state ``final`` at time ``t`` against the exact
+        solution ``prob``.
+        """
+        out = Path(outdir)
+        out.mkdir(parents=True, exist_ok=True)
+        self.files.append(write_ecsv(self, out / f"{self.case}.ecsv"))
+        png = out / f"{self.case}.png"
+        title = (f"{self.case} at t = {t:.3g}, {self.engine} engine, N = {self.n_particles}: "
+                 + ("all gates pass" if self.passed else "gates FAILED"))
+        gates = sod_gates if isinstance(prob, sod_gates.SodProblem) else sedov_gates
+        gates.plot(final, prob, png, title)
+        self.files.append(png)
+
     def summary(self) -> str:
         """Return a human-readable table of the gates."""
         lines = [f"{self.case} ({self.engine} engine, {self.size}, N = {self.n_particles}, "
@@ -58,7 +74,8 @@ class CaseReport:
         return "\n".join(lines)
 
 
-def _conservation_gates(cons: dict, thresholds: dict) -> list[Gate]:
+def conservation_gates(cons: dict, thresholds: dict) -> list[Gate]:
+    """Return the mass, momentum and energy gates of `diagnostics.drift`'s changes."""
     return [
         Gate("mass_change", cons["mass_change"], thresholds["mass_change"],
              description="relative change of the total mass (exact)"),
@@ -122,18 +139,11 @@ def validate_case(case: str, engine: str = "jax", size: str = "ci", outdir="vali
         rows = sod_gates.gates(m, thresholds)
     else:
         rows = sedov_gates.gates(m, thresholds)
-    rows += _conservation_gates(result.conservation, thresholds)
+    rows += conservation_gates(result.conservation, thresholds)
     report = CaseReport(case, engine, size, int(final["m"].size), result.n_steps, result.wall,
                         rows, m, result.conservation, [])
     if write:
-        out = Path(outdir)
-        out.mkdir(parents=True, exist_ok=True)
-        report.files.append(write_ecsv(report, out / f"{case}.ecsv"))
-        png = out / f"{case}.png"
-        title = (f"{case} at t = {result.t:.3g}, {engine} engine, N = {report.n_particles}: "
-                 + ("all gates pass" if report.passed else "gates FAILED"))
-        (sod_gates if info.kind == "sod" else sedov_gates).plot(final, prob, png, title)
-        report.files.append(png)
+        report.write_files(outdir, final, prob, result.t)
     return report
 
 

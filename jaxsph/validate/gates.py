@@ -22,7 +22,8 @@ from jaxsph.oracle.state import PARAM_DEFAULTS
 THRESHOLDS_FILE = "thresholds.toml"
 #: Sub-tables of a case that record its calibration, not threshold overrides.
 CALIBRATION_TABLES = ("measured", "margin", "measured_full", "margin_full",
-                      "measured_bins", "margin_bins", "measured_full_bins", "margin_full_bins")
+                      "measured_bins", "margin_bins", "measured_full_bins", "margin_full_bins",
+                      "measured_external", "measured_full_external")
 #: Integrators whose runs have their own override tables (``[case.bins]``,
 #: ``[case.full_bins]``): the base tables hold the global step's thresholds.
 INTEGRATOR_TABLES = ("bins",)

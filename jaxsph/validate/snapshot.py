@@ -12,16 +12,14 @@ convergence order of ``sod_1d`` needs a second resolution and is not measured.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from jaxsph import diagnostics
 from jaxsph.checks import InputError
 from jaxsph.external.match import align, recognise
 from jaxsph.external.precision import EPS
+from jaxsph.validate import CaseReport, conservation_gates
 from jaxsph.validate import sedov as sedov_gates
 from jaxsph.validate import sod as sod_gates
-from jaxsph.validate.gates import Gate, load_thresholds
-from jaxsph.validate.results import write_ecsv
+from jaxsph.validate.gates import load_thresholds
 from jaxsph.validate.runs import exact_problem, measure
 
 #: Relative tolerance between the snapshot's Time and the case's end time.
@@ -62,17 +60,10 @@ def snapshot_gates(fields: dict, ics, info, size: str, t: float, precision: str)
     start = diagnostics.totals(ics.to_numpy())
     cons = diagnostics.drift(start, diagnostics.totals(fields))
     floor = ROUNDOFF_ULPS * EPS[precision]
-    rows += [
-        Gate("mass_change", cons["mass_change"], max(thresholds["mass_change"], floor),
-             description=f"relative change of the total mass (+{ROUNDOFF_ULPS} ulp of "
-                         f"{precision})"),
-        Gate("momentum_change", cons["momentum_change"],
-             max(thresholds["momentum_change"], floor),
-             description=f"|change of total momentum| / sum m|v| (+{ROUNDOFF_ULPS} ulp of "
-                         f"{precision})"),
-        Gate("energy_drift", cons["energy_drift"], thresholds["energy_drift"],
-             description="relative drift of sum (m v^2/2 + m u) since the ICs"),
-    ]
+    rows += conservation_gates(cons, {
+        "mass_change": max(thresholds["mass_change"], floor),
+        "momentum_change": max(thresholds["momentum_change"], floor),
+        "energy_drift": thresholds["energy_drift"]})
     return rows, m, cons, prob
 
 
@@ -96,7 +87,6 @@ def validate_snapshot(path, case: str | None = None, outdir="validation_out",
     jaxsph.validate.CaseReport
     """
     from jaxsph.hdf5.external import read_external
-    from jaxsph.validate import CaseReport
 
     where = f"snapshot {path}"
     raw = read_external(path)
@@ -120,13 +110,6 @@ def validate_snapshot(path, case: str | None = None, outdir="validation_out",
     engine = f"external ({snap.code or 'unknown code'}, {snap.precision})"
     report = CaseReport(info.name, engine, size, snap.n, 0, 0.0, rows, m, cons, [])
     if write:
-        out = Path(outdir)
-        out.mkdir(parents=True, exist_ok=True)
-        report.files.append(write_ecsv(report, out / f"{info.name}.ecsv"))
-        png = out / f"{info.name}.png"
-        title = (f"{info.name} at t = {snap.time:.3g}, {engine}, N = {snap.n}: "
-                 + ("all gates pass" if report.passed else "gates FAILED"))
-        (sod_gates if info.kind == "sod" else sedov_gates).plot(fields, prob, png, title)
-        report.files.append(png)
+        report.write_files(outdir, fields, prob, snap.time)
     return report
 
