@@ -229,6 +229,10 @@ def test_failing_engine_is_exit_2_with_its_stderr(capsys, cmd, words):
     (["crosscheck", "sod_1d", "--engine-cmd", "x {ics} {out}", "--steps", "3"], ["--steps"]),
     (["crosscheck", "sod_1d", "--engine-cmd", "x {ics} {out}", "--free", "--dt", "1e-4"],
      ["--dt"]),
+    (["crosscheck", "sod_1d", "--engine-cmd", "x {ics} {out}", "--dt",
+      "0.00023449999999999998"], ["not one step", "bin 55", "power of two"]),
+    (["crosscheck", "sod_1d", "--engine-cmd", "x {ics} {out}", "--dt", "0.01"],
+     ["larger than the CFL step of particle"]),
     (["validate", "--snapshot", "/nonexistent.hdf5"], ["no such file"]),
     (["validate", "sod_1d", "--case", "sod_2d"], ["--case"]),
 ])
@@ -276,7 +280,8 @@ def test_precision_model_formula():
 
     t = load_table()["one_step"]
     m32, m64 = PrecisionModel("float32", 1e-4), PrecisionModel("float64", 0.0)
-    want = t["margin"] * (t["eps"]["rho"] * 2.0 ** -24 + t["h_tolerance"]["rho"] * 1e-4)
+    a = max(t["eps"]["rho"], t["eps_floor"])
+    want = t["margin"] * (a * 2.0 ** -24 + t["h_tolerance"]["rho"] * 1e-4)
     assert m32.tolerance("one_step", "rho") == pytest.approx(want, rel=1e-15)
     assert m64.h_tol == 1e-12                     # never below the oracle's own h tolerance
     assert m64.tolerance("one_step", "rho") < 1e-9 < m32.tolerance("one_step", "rho")
@@ -290,12 +295,13 @@ def test_one_step_through_a_swift_parameter_file(capsys, refsph, monkeypatch, tm
     monkeypatch.setenv("JAXSPH_REFSPH_BIN", refsph)
     swift = f"{shlex.quote(sys.executable)} {HERE / 'engines' / 'swift_like.py'}"
     code = main(["crosscheck", "sod_1d", "--quiet", "--workdir", str(tmp_path),
+                 "--report", str(tmp_path / "r.json"),
                  "--engine-cmd", f"cd {{out}} && {swift} {{params}}"])
     text = capsys.readouterr().out
     assert code == 0, text
     yml = (tmp_path / "params.yml").read_text()
     assert "h_tolerance:          0.0001" in yml           # --h-tolerance's default
-    dt = float(text.split("dt = ")[1].split(";")[0])
+    dt = json.loads((tmp_path / "r.json").read_text())["dt"]
     assert dt == 2.0 ** round(np.log2(dt))                  # a step SWIFT takes exactly
     assert f"dt_max:     {dt!r}" in yml and f"time_end:   {dt!r}" in yml
 
@@ -313,3 +319,33 @@ def test_one_step_from_an_ic_file(capsys, refsph, tmp_path):
     assert main(["crosscheck", "--ics", str(ics), "--free", "--quiet", "--engine-cmd",
                  cmd]) == 2
     assert "needs --t-end" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("size", ["ci", "full"])
+@pytest.mark.parametrize("case", ["sod_1d", "sod_2d", "sod_3d", "sedov_1d", "sedov_2d",
+                                  "sedov_3d"])
+def test_external_gates_follow_their_calibration(case, size):
+    """Each external gate holds the worst correct run within the stated margin (x 1.25,
+    rounded up to two digits: at most x 1.375; never tighter than the global step's own
+    gate), and every run of the spread passes the gates that cases.md fixes."""
+    from jaxsph.validate.gates import _load_table, load_thresholds
+    from jaxsph.validate.snapshot import external_thresholds
+
+    entry = _load_table()[case]
+    key = "measured_external" if size == "ci" else "measured_full_external"
+    if key not in entry:
+        assert size == "full", f"{case} has no [{case}.measured_external]"
+        return                         # the CI-size calibration applies (the docs say so)
+    measured = entry[key]
+    ext = external_thresholds(case, size)
+    base = load_thresholds(case, engine="jax", size=size, integrator="global")
+    own = entry["external" if size == "ci" else "full_external"]
+    for gate, worst in measured.items():
+        if gate == "mass_change":
+            continue
+        if gate == "peak_rho_min":
+            assert min(base[gate], worst / 1.375) <= ext[gate] <= worst, gate
+        elif gate in own:
+            assert worst <= ext[gate] <= max(base[gate], worst * 1.375), gate
+        else:                          # a gate of cases.md: as in the base table
+            assert ext[gate] == base[gate] and worst <= ext[gate], gate

@@ -168,15 +168,20 @@ def emit(results: dict, size: str) -> str:
                 lo, hi = gates.get(g, (v, v))
                 gates[g] = (min(lo, v), max(hi, v))
         if gates:
+            from jaxsph.validate.gates import load_thresholds
+
+            base = load_thresholds(case, engine="jax", size=size, integrator="global")
             suffix = "" if size == "ci" else "full_"
             lines.append(f"[{case}.{suffix}external]")
             for g, (lo, hi) in gates.items():
                 if g in SPEC_GATES or g == "mass_change":
                     continue
                 if g in LOWER_BOUND:
-                    lines.append(f"{g} = {_round_down(lo / GATE_MARGIN):.3g}  # worst {lo:.4g}")
+                    val = min(base[g], _round_down(lo / GATE_MARGIN))
+                    lines.append(f"{g} = {val:.3g}  # worst {lo:.4g}, global {base[g]:.3g}")
                 else:
-                    lines.append(f"{g} = {_round_up(hi * GATE_MARGIN):.3g}  # worst {hi:.4g}")
+                    val = max(base[g], _round_up(hi * GATE_MARGIN))
+                    lines.append(f"{g} = {val:.3g}  # worst {hi:.4g}, global {base[g]:.3g}")
             lines.append(f"[{case}.measured_{suffix}external]")
             for g, (lo, hi) in gates.items():
                 lines.append(f"{g} = {lo if g in LOWER_BOUND else hi:.4e}")

@@ -69,6 +69,7 @@ def oracle_step(state, params, dt: float):
         ``dt`` is larger than some particle's CFL step (it would not be one step).
     """
     from jaxsph import driver
+    from jaxsph.oracle import timeline
 
     t0 = float(state.t)
     p = params.replace(integrator="bins", dt_max=float(dt))
@@ -79,6 +80,13 @@ def oracle_step(state, params, dt: float):
         raise InputError(f"dt = {dt!r} is larger than the CFL step of particle "
                          f"{int(np.asarray(start.id)[k])}: not every particle is in one bin; "
                          "give a smaller --dt", field="dt")
+    if bins.max() != timeline.MAX_BIN:
+        # dt_max = t_end - t_begin in ticks, trunc(dt / tau), can fall a few ticks short
+        # of the whole time line and so into the bin below: two steps (timebins.md §2).
+        raise InputError(f"dt = {dt!r} from t = {t0!r} is not one step on the time line: "
+                         f"the rounding of dt to ticks puts every particle in bin "
+                         f"{int(bins.max())}, half the line; give a power of two for --dt "
+                         "(from t = 0 it is exact)", field="dt")
     phases, _, grid = driver.bins_step_phases(start, p, grid)
     return start, phases, grid
 

@@ -6,14 +6,17 @@ A code that works in single precision and stops its h iteration at a relative st
 ``h_tolerance`` cannot agree with the oracle (double precision, h to 1e-12) to the
 lockstep's 1e-10. For each check and field the model allows
 
-    tol(field) = margin * (a_field * eps + b_field * h_tol)
+    tol(field) = margin * (max(a_field, eps_floor) * eps + b_field * h_tol)
 
 with ``eps`` the unit round-off of the code's precision (2^-24 for float32, 2^-53 for
 float64) and ``h_tol`` the larger of the code's h tolerance and the oracle's. The
 coefficients ``a`` and ``b`` are measured (``validation/calibrate_external.py``):
 ``a`` from correct runs written at reduced precision, ``b`` from correct runs with a
-loose h tolerance, each the worst over the built-in cases; the margin covers what the
-calibration runs do not show (float32 arithmetic inside the loops, other lattices).
+loose h tolerance, each the worst over the built-in cases. ``eps_floor`` is an
+allowance, not a measurement, for what written-out float32 does not show: a code that
+computes in float32 rounds at every operation, so a loop's sum over its neighbours
+carries about sqrt(N_ngb) roundings (8 for up to 64 neighbours) and a run about
+sqrt(N_steps) times that. The margin covers the other lattices and resolutions.
 The numbers live in one table, ``validation/precision_model.toml``; how they were
 measured is in docs/validating-your-code.md "The precision model".
 """
@@ -99,11 +102,11 @@ class PrecisionModel:
         if check not in table:
             raise KeyError(f"no check {check!r} in {model_path()}")
         entry = table[check]
-        a = float(entry["eps"].get(field, 0.0))
-        b = float(entry["h_tolerance"].get(field, 0.0))
-        if a == 0.0 and b == 0.0:
+        if field not in entry["eps"] and field not in entry["h_tolerance"]:
             raise KeyError(f"no tolerance for field {field!r} of check {check!r} in "
                            f"{model_path()}")
+        a = max(float(entry["eps"].get(field, 0.0)), float(entry["eps_floor"]))
+        b = float(entry["h_tolerance"].get(field, 0.0))
         return float(entry["margin"]) * (a * self.eps + b * self.h_tol)
 
     def tolerances(self, check: str) -> dict[str, float]:
