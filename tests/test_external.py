@@ -245,6 +245,16 @@ def test_usage_errors(capsys, argv, words):
 
 # ----------------------------------------------------------------------------- validate
 
+def test_validate_snapshot_names_missing_fields(capsys, good_step, tmp_path):
+    def strip(f):
+        for name in ("Densities", "Pressures", "Entropies"):
+            del f[f"PartType0/{name}"]
+
+    assert main(["validate", "--snapshot", str(_mangled(good_step, tmp_path, strip))]) == 2
+    err = capsys.readouterr().err
+    assert "lacks rho (/PartType0/Densities)" in err and "Traceback" not in err
+
+
 def test_validate_snapshot_refuses_wrong_case_and_time(capsys, good_step):
     assert main(["validate", "--snapshot", str(good_step), "--case", "sod_2d"]) == 2
     assert "is not the case sod_2d: it is 1D, sod_2d is 2D" in capsys.readouterr().err

@@ -94,9 +94,6 @@ def validate_snapshot(path, case: str | None = None, outdir="validation_out",
                                                case, where=where)
     snap = read_external(path, units=info.units, gamma=float(params.gamma),
                          eta=float(params.eta))
-    if abs(snap.time - info.t_end) > TIME_RTOL * info.t_end:
-        raise InputError(f"{where} is at t = {snap.time:.9g}; the gates of {info.name} are for "
-                         f"its end time t = {info.t_end:.9g}", field="t")
     missing = [f for f in GATE_FIELDS if f not in snap.fields]
     if missing:
         from jaxsph.hdf5.external import EXTERNAL_FIELDS
@@ -105,6 +102,9 @@ def validate_snapshot(path, case: str | None = None, outdir="validation_out",
         raise InputError(f"{where} lacks {names}: the gates need positions, velocities, "
                          "masses, densities and internal energies or pressures",
                          field=missing[0])
+    if abs(snap.time - info.t_end) > TIME_RTOL * info.t_end:
+        raise InputError(f"{where} is at t = {snap.time:.9g}; the gates of {info.name} are for "
+                         f"its end time t = {info.t_end:.9g}", field="t")
     fields = align(ics.id, snap.fields, where=where)
     rows, m, cons, prob = snapshot_gates(fields, ics, info, size, snap.time, snap.precision)
     engine = f"external ({snap.code or 'unknown code'}, {snap.precision})"
