@@ -182,7 +182,19 @@ def _mangled(src, tmp_path, how):
     return dst
 
 
+def _drop_last_particle(f):
+    for name in list(f["PartType0"]):
+        data = f[f"PartType0/{name}"][()][:-1]
+        del f[f"PartType0/{name}"]
+        f[f"PartType0/{name}"] = data
+    for attr in ("NumPart_Total", "NumPart_ThisFile"):
+        counts = np.array(f["Header"].attrs[attr])
+        counts[0] -= 1
+        f["Header"].attrs[attr] = counts
+
+
 @pytest.mark.parametrize("how, words", [
+    (_drop_last_particle, ["has 449 particles", "450"]),
     (lambda f: f["PartType0/Densities"].__setitem__(7, np.nan),
      ["Densities", "rho of particle 7", "finite"]),
     (lambda f: f["PartType0/ParticleIDs"].__setitem__(3, 10**6),
