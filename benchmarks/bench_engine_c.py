@@ -10,6 +10,23 @@ step, then ``--steps`` timed steps with the CFL step.
     python benchmarks/bench_engine_c.py [--steps 3] [--threads 1 2] [--cases sod_3d sedov_3d]
                                         [--modes symmetric deterministic] [--markdown]
     python benchmarks/bench_engine_c.py --interleave [--cases ...] [--modes ...]
+    python benchmarks/bench_engine_c.py --baseline REV [--steps 10] [--threads 1 2]
+                                        [--cases ...] [--modes ...] [--whole sod_3d]
+
+``--baseline REV`` (issue 17) compares this checkout's engine with the one of commit
+REV side by side: REV's ``reference_c/`` and ``jaxsph/`` are extracted with ``git
+archive`` into ``build/baseline-REV/`` and its library built there with the flags of
+the default ``pip install .`` build (CMake Release, ``-O3 -ffp-contract=off``). Each
+engine runs in its own worker subprocess that imports *its own commit's* ``jaxsph``
+(the ctypes API differs between commits) and reports a hash of the initial state it
+built, which must agree. For every (case, mode, threads) both workers initialise, take
+one warm-up step, then ``--steps`` all-active (global) steps *interleaved*: baseline,
+new, baseline, new, ...; the table gives the median wall time per step of each and
+the ratio new / baseline, and the 2-thread efficiency t1 / (2 t2) of each engine.
+``--whole CASE`` also runs CASE to its end time with both engines, interleaved (the
+engine with less stepping time so far takes the next step): the baseline with the
+global step (it has no other), the new engine with the global step and with the
+case's own integrator (time bins), at 1 thread (``--whole-threads``).
 
 Not a test: timings go to benchmarks/RESULTS.md by hand (``--markdown`` prints rows).
 """
@@ -19,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import re
 import resource
 import subprocess
 import sys
@@ -104,6 +122,263 @@ def interleave(case: str, mode: str, steps: int) -> dict:
             "us_2threads": 1e6 * best2 / state.n, "efficiency": best1 / (2 * best2)}
 
 
+# -- issue 17: this checkout against a baseline commit, in worker subprocesses --------
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def build_baseline(rev: str) -> tuple[Path, Path]:
+    """Extract commit ``rev`` into build/baseline-REV and build its library there.
+
+    Returns the extracted tree (its ``jaxsph`` package) and the library path.
+    """
+    sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", rev], check=True,
+                         capture_output=True, text=True).stdout.strip()
+    root = REPO / "build" / f"baseline-{sha}"
+    lib = root / "build" / "librefsph.so"
+    if not lib.is_file():
+        root.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(["git", "-C", str(REPO), "archive", sha, "reference_c",
+                                  "jaxsph"], check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(root)], input=archive, check=True)
+        subprocess.run(["cmake", "-S", str(root / "reference_c"), "-B", str(root / "build"),
+                        "-DCMAKE_BUILD_TYPE=Release", "-DREFSPH_BUILD_TESTS=OFF"], check=True,
+                       capture_output=True)
+        subprocess.run(["cmake", "--build", str(root / "build"), "-j2", "--target",
+                        "refsph_lib"], check=True, capture_output=True)
+    return root, lib
+
+
+def this_library() -> Path:
+    """The library this checkout's binding loads (checked against its sources)."""
+    from jaxsph import refsph_lib
+
+    return Path(refsph_lib.find_library())
+
+
+class Worker:
+    """One engine in a subprocess that imports the jaxsph package under ``root``."""
+
+    def __init__(self, label, root, lib, case, threads, mode, integrator="global"):
+        import os
+
+        env = dict(os.environ, JAXSPH_REFSPH_LIB=str(lib))
+        self.label = label
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--worker", str(root), case, str(threads), mode,
+             integrator], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+        self.hello = self._reply()
+
+    def _reply(self) -> dict:
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"worker {self.label} exited ({self.proc.wait()})")
+        return json.loads(line)
+
+    def ask(self, command: str) -> dict:
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+        return self._reply()
+
+    def close(self) -> None:
+        try:
+            self.ask("quit")
+        except (RuntimeError, BrokenPipeError):
+            pass
+        self.proc.wait()
+
+
+def worker_main(root: str, case: str, threads: int, mode: str, integrator: str) -> int:
+    """The worker loop (``--worker``): commands on stdin, one JSON line per reply.
+
+    Commands: ``step`` (one step: CFL step, or the next tick with bins; the last one
+    lands on the end time), ``quit``. The first line is the hello: the state's hash.
+    """
+    import dataclasses
+    import hashlib
+
+    # The package of the commit under test, not an editable install of another checkout.
+    sys.meta_path[:] = [f for f in sys.meta_path if "_editable" not in type(f).__module__]
+    sys.path.insert(0, root)
+    import os
+
+    from jaxsph import engine_c as ec  # noqa: E402  (after the path is set)
+
+    lib_id = re.search(rb"refsph-build-id:([0-9a-f]{64})",
+                       Path(os.environ["JAXSPH_REFSPH_LIB"]).read_bytes())
+    if lib_id:  # the worker loads exactly the library it was given
+        os.environ["JAXSPH_REFSPH_BUILD_ID"] = lib_id.group(1).decode()
+    import jax
+    import numpy as np
+
+    jax.config.update("jax_enable_x64", True)
+    from jaxsph.cases import build_ics
+
+    state, params, info = build_ics(case, size="full")
+    if hasattr(params, "integrator"):
+        params = dataclasses.replace(params, integrator=integrator)
+    elif integrator != "global":
+        raise SystemExit(f"this commit has no integrator {integrator!r}")
+    digest = hashlib.sha256()
+    for name in ("x", "v", "m", "h", "u"):
+        digest.update(np.ascontiguousarray(np.asarray(getattr(state, name))).tobytes())
+    eng = ec.Engine(state, params, threads=threads, mode=mode)
+    t_end = float(info.t_end)
+    bins = integrator == "bins"
+    if bins:
+        from jaxsph import timeline
+
+        eng.set_timeline(0.0, t_end, 0)
+        n_out = int(timeline.output_tick(t_end, 0.0, t_end))
+    eng.initialise()
+    print(json.dumps({"hash": digest.hexdigest()[:16], "n": int(state.n), "t_end": t_end,
+                      "library": os.environ["JAXSPH_REFSPH_LIB"]}), flush=True)
+    done = False
+    for line in sys.stdin:
+        if line.strip() == "quit":
+            break
+        if bins:
+            eng.step()
+            done = eng.next_tick > n_out
+        else:
+            t, dt = float(eng.time), float(eng.dt)
+            last = t + dt >= t_end * (1 - 1e-12)
+            eng.step(t_end - t if last else None)
+            done = last
+        st = eng.stats()
+        print(json.dumps({"wall": st["wall"], "done": done, "h_iterations": st["h_iterations"],
+                          "rebuilt": bool(st["rebuilt"]),
+                          "updates": int(st.get("nactive", state.n)), "ntasks": st["ntasks"]}),
+              flush=True)
+    eng.close()
+    return 0
+
+
+def compare_steps(base, new, case, mode, threads, steps) -> dict:
+    """Baseline and new engine on one configuration, steps interleaved."""
+    wb = Worker("baseline", base[0], base[1], case, threads, mode)
+    wn = Worker("new", REPO, new, case, threads, mode)
+    if wb.hello["hash"] != wn.hello["hash"]:
+        raise RuntimeError(f"{case}: the two commits built different initial states")
+    walls = {"baseline": [], "new": []}
+    hit = {"baseline": [], "new": []}
+    for k in range(steps + 1):  # the first step is a warm-up
+        for w in (wb, wn):
+            r = w.ask("step")
+            if k > 0:
+                walls[w.label].append(r["wall"])
+                hit[w.label].append(r["h_iterations"])
+    wb.close()
+    wn.close()
+    import statistics
+
+    med = {k: statistics.median(v) for k, v in walls.items()}
+    return {"case": case, "mode": mode, "threads": threads, "n": wn.hello["n"],
+            "steps": steps, "baseline_s": med["baseline"], "new_s": med["new"],
+            "ratio": med["new"] / med["baseline"], "walls": walls, "h_iterations": hit}
+
+
+def whole_run(base, new, case, threads) -> list[dict]:
+    """Whole runs to the end time, interleaved (less stepping time so far steps next)."""
+    runs = [Worker("baseline global", base[0], base[1], case, threads, "symmetric"),
+            Worker("new global", REPO, new, case, threads, "symmetric"),
+            Worker("new bins", REPO, new, case, threads, "symmetric", "bins")]
+    acc = {w.label: {"wall": 0.0, "steps": 0, "updates": 0, "walls": []} for w in runs}
+    todo = list(runs)
+    while todo:
+        w = min(todo, key=lambda w: acc[w.label]["wall"])
+        r = w.ask("step")
+        a = acc[w.label]
+        a["wall"] += r["wall"]
+        a["steps"] += 1
+        a["updates"] += r["updates"]
+        a["walls"].append(r["wall"])
+        if r["done"]:
+            todo.remove(w)
+            w.close()
+    out = []
+    for w in runs:
+        a = acc[w.label]
+        out.append({"case": case, "threads": threads, "run": w.label, "steps": a["steps"],
+                    "updates": a["updates"], "wall_s": a["wall"],
+                    "us_per_update": 1e6 * a["wall"] / a["updates"], "walls": a["walls"]})
+    return out
+
+
+def baseline_main(args) -> int:
+    # This checkout's package, not an editable install of another one.
+    sys.meta_path[:] = [f for f in sys.meta_path if "_editable" not in type(f).__module__]
+    base = build_baseline(args.baseline)
+    new = this_library()
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
+                          capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "reference_c"],
+                           capture_output=True, text=True).stdout.strip()
+    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text()
+                .splitlines() if ln.startswith("model name")), platform.processor())
+    t0 = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    load0 = Path("/proc/loadavg").read_text().split()[:3]
+    rows = []
+    for case in args.cases:
+        for mode in args.modes:
+            for threads in args.threads:
+                r = compare_steps(base, new, case, mode, threads, args.steps)
+                rows.append(r)
+                print(json.dumps({k: v for k, v in r.items() if k != "walls"}),
+                      file=sys.stderr, flush=True)
+    wholes = []
+    for case in args.whole or []:
+        for r in whole_run(base, new, case, args.whole_threads):
+            wholes.append(r)
+            print(json.dumps({k: v for k, v in r.items() if k != "walls"}), file=sys.stderr,
+                  flush=True)
+    t1 = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    load1 = Path("/proc/loadavg").read_text().split()[:3]
+    print(f"Command: `python benchmarks/bench_engine_c.py {' '.join(sys.argv[1:])}`\n")
+    print(f"Machine: {platform.node()}, {cpu}, {os_cpus()} CPUs, Python "
+          f"{platform.python_version()}; new = {head}{' + uncommitted' if dirty else ''} "
+          f"({new}), baseline = {args.baseline} ({base[1]}); {t0} – {t1}; load average "
+          f"{' '.join(load0)} before, {' '.join(load1)} after.\n")
+    print("| case | mode | threads | baseline ms/step | new ms/step | new / baseline |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['case']} | {r['mode']} | {r['threads']} | {1e3 * r['baseline_s']:.0f} | "
+              f"{1e3 * r['new_s']:.0f} | {r['ratio']:.3f} |")
+    by = {(r["case"], r["mode"], r["threads"]): r for r in rows}
+    print("\n| case | mode | 2-thread efficiency baseline | new |")
+    print("|---|---|---|---|")
+    for (case, mode, threads), r in by.items():
+        one = by.get((case, mode, 1))
+        if threads == 2 and one:
+            print(f"| {case} | {mode} | {one['baseline_s'] / (2 * r['baseline_s']):.0%} | "
+                  f"{one['new_s'] / (2 * r['new_s']):.0%} |")
+    print("\n| case | mode | threads | deterministic / symmetric baseline | new |")
+    print("|---|---|---|---|---|")
+    for (case, mode, threads), r in by.items():
+        sym = by.get((case, "symmetric", threads))
+        if mode == "deterministic" and sym:
+            print(f"| {case} | | {threads} | {r['baseline_s'] / sym['baseline_s']:.2f} | "
+                  f"{r['new_s'] / sym['new_s']:.2f} |")
+    if wholes:
+        print("\n| case | threads | run | steps | particle updates | wall s | µs / update | "
+              "wall / baseline's |")
+        print("|---|---|---|---|---|---|---|---|")
+        b = {r["case"]: r["wall_s"] for r in wholes if r["run"] == "baseline global"}
+        for r in wholes:
+            print(f"| {r['case']} | {r['threads']} | {r['run']} | {r['steps']} | "
+                  f"{r['updates']:,} | {r['wall_s']:.1f} | {r['us_per_update']:.3f} | "
+                  f"{r['wall_s'] / b[r['case']]:.3f} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"steps": rows, "whole": wholes}, indent=1))
+    return 0
+
+
+def os_cpus() -> int:
+    import os
+
+    return os.cpu_count() or 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=3)
@@ -113,8 +388,20 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", action="store_true", help="print RESULTS.md table rows")
     ap.add_argument("--interleave", action="store_true",
                     help="alternate 1- and 2-thread steps in one process (shared machines)")
+    ap.add_argument("--baseline", metavar="REV",
+                    help="compare with the engine of commit REV, interleaved (issue 17)")
+    ap.add_argument("--whole", nargs="*", metavar="CASE",
+                    help="with --baseline: also whole runs of CASE to its end time")
+    ap.add_argument("--whole-threads", type=int, default=1)
+    ap.add_argument("--json", help="with --baseline: write every measurement to this file")
     ap.add_argument("--one", help=argparse.SUPPRESS)
+    ap.add_argument("--worker", nargs=5, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.worker:
+        root, case, threads, mode, integrator = args.worker
+        return worker_main(root, case, int(threads), mode, integrator)
+    if args.baseline:
+        return baseline_main(args)
     if args.interleave:
         for case in args.cases:
             for mode in args.modes:
