@@ -22,7 +22,9 @@ engine runs in its own worker subprocess that imports *its own commit's* ``jaxsp
 built, which must agree. For every (case, mode, threads) both workers initialise, take
 one warm-up step, then ``--steps`` all-active (global) steps *interleaved*: baseline,
 new, baseline, new, ...; the table gives the median wall time per step of each and
-the ratio new / baseline, and the 2-thread efficiency t1 / (2 t2) of each engine.
+the ratio new / baseline, and the 2-thread efficiency t1 / (2 t2) of each engine; also
+the median process CPU time per step (all threads: on a shared machine a 1-thread
+ratio of CPU times is less disturbed by other jobs than one of wall times).
 ``--whole CASE`` also runs CASE to its end time with both engines, interleaved (the
 engine with less stepping time so far takes the next step): the baseline with the
 global step (it has no other), the new engine with the global step and with the
@@ -237,6 +239,7 @@ def worker_main(root: str, case: str, threads: int, mode: str, integrator: str) 
     for line in sys.stdin:
         if line.strip() == "quit":
             break
+        cpu0 = time.process_time()
         if bins:
             eng.step()
             done = eng.next_tick > n_out
@@ -245,8 +248,9 @@ def worker_main(root: str, case: str, threads: int, mode: str, integrator: str) 
             last = t + dt >= t_end * (1 - 1e-12)
             eng.step(t_end - t if last else None)
             done = last
+        cpu = time.process_time() - cpu0
         st = eng.stats()
-        print(json.dumps({"wall": st["wall"], "done": done, "h_iterations": st["h_iterations"],
+        print(json.dumps({"wall": st["wall"], "cpu": cpu, "done": done, "h_iterations": st["h_iterations"],
                           "rebuilt": bool(st["rebuilt"]),
                           "updates": int(st.get("nactive", state.n)), "ntasks": st["ntasks"]}),
               flush=True)
@@ -261,19 +265,23 @@ def compare_steps(base, new, case, mode, threads, steps) -> dict:
     if wb.hello["hash"] != wn.hello["hash"]:
         raise RuntimeError(f"{case}: the two commits built different initial states")
     walls = {"baseline": [], "new": []}
+    cpus = {"baseline": [], "new": []}
     hit = {"baseline": [], "new": []}
     for k in range(steps + 1):  # the first step is a warm-up
         for w in (wb, wn):
             r = w.ask("step")
             if k > 0:
                 walls[w.label].append(r["wall"])
+                cpus[w.label].append(r["cpu"])
                 hit[w.label].append(r["h_iterations"])
     wb.close()
     wn.close()
     import statistics
 
     med = {k: statistics.median(v) for k, v in walls.items()}
-    return {"case": case, "mode": mode, "threads": threads, "n": wn.hello["n"],
+    cpu = {k: statistics.median(v) for k, v in cpus.items()}
+    return {"baseline_cpu_s": cpu["baseline"], "new_cpu_s": cpu["new"],
+            "cpu_ratio": cpu["new"] / cpu["baseline"], "case": case, "mode": mode, "threads": threads, "n": wn.hello["n"],
             "steps": steps, "baseline_s": med["baseline"], "new_s": med["new"],
             "ratio": med["new"] / med["baseline"], "walls": walls, "h_iterations": hit}
 
@@ -339,11 +347,13 @@ def baseline_main(args) -> int:
           f"{platform.python_version()}; new = {head}{' + uncommitted' if dirty else ''} "
           f"({new}), baseline = {args.baseline} ({base[1]}); {t0} – {t1}; load average "
           f"{' '.join(load0)} before, {' '.join(load1)} after.\n")
-    print("| case | mode | threads | baseline ms/step | new ms/step | new / baseline |")
-    print("|---|---|---|---|---|---|")
+    print("| case | mode | threads | baseline ms/step | new ms/step | new / baseline | "
+          "CPU ms/step baseline | new | new / baseline |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['case']} | {r['mode']} | {r['threads']} | {1e3 * r['baseline_s']:.0f} | "
-              f"{1e3 * r['new_s']:.0f} | {r['ratio']:.3f} |")
+              f"{1e3 * r['new_s']:.0f} | {r['ratio']:.3f} | {1e3 * r['baseline_cpu_s']:.0f} | "
+              f"{1e3 * r['new_cpu_s']:.0f} | {r['cpu_ratio']:.3f} |")
     by = {(r["case"], r["mode"], r["threads"]): r for r in rows}
     print("\n| case | mode | 2-thread efficiency baseline | new |")
     print("|---|---|---|---|")

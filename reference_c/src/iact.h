@@ -17,18 +17,20 @@
 #include "part.h"
 
 /**
- * @brief Add j's contribution to the raw density sums of i (r < H_i assumed).
+ * @brief Add j's contribution to the raw density sums of i (r < H_i assumed), given
+ * the reciprocal distance @p rinv = 1/r (0 where r = 0), which both sides of a pair share.
  * @param k kernel
  * @param r distance (r = 0 for coincident particles: no ∇·v, ∇×v term)
+ * @param rinv 1/r, or 0 if r = 0
  * @param dx x_i − x_j
  * @param dv v_i − v_j
  * @param mj mass of j
  * @param Hinv_i 1/H_i
  * @param di accumulators of i
  */
-static inline void iact_nonsym_density(const struct kernel *k, double r, const double dx[3],
-                                       const double dv[3], double mj, double Hinv_i,
-                                       struct part_density *di) {
+static inline void iact_density_term(const struct kernel *k, double r, double rinv,
+                                     const double dx[3], const double dv[3], double mj,
+                                     double Hinv_i, struct part_density *di) {
   const double q = r * Hinv_i;
   double w, dw;
   kernel_deval(k, q, &w, &dw);
@@ -39,13 +41,23 @@ static inline void iact_nonsym_density(const struct kernel *k, double r, const d
   di->wcount_dh += wdh;
   di->nngb += 1;
   if (r > 0.0) {
-    const double fac = mj * dw / r;
+    const double fac = mj * dw * rinv;  /* m_j w'(q) / r */
     const double dvdx = dv[0] * dx[0] + dv[1] * dx[1] + dv[2] * dx[2];
     di->div_v += fac * dvdx;
     di->rot_v[0] += fac * (dv[1] * dx[2] - dv[2] * dx[1]);
     di->rot_v[1] += fac * (dv[2] * dx[0] - dv[0] * dx[2]);
     di->rot_v[2] += fac * (dv[0] * dx[1] - dv[1] * dx[0]);
   }
+}
+
+/** @brief The reciprocal distance of the pair terms: 1/r, or 0 for r = 0. */
+static inline double iact_rinv(double r) { return r > 0.0 ? 1.0 / r : 0.0; }
+
+/** @brief iact_density_term for one side alone (the gathers): j's contribution to i. */
+static inline void iact_nonsym_density(const struct kernel *k, double r, const double dx[3],
+                                       const double dv[3], double mj, double Hinv_i,
+                                       struct part_density *di) {
+  iact_density_term(k, r, iact_rinv(r), dx, dv, mj, Hinv_i, di);
 }
 
 /**
@@ -56,12 +68,12 @@ static inline void iact_density(const struct kernel *k, double r2, const double 
                                 const double dv[3], double mi, double mj, double H2i,
                                 double H2j, double Hinv_i, double Hinv_j,
                                 struct part_density *di, struct part_density *dj) {
-  const double r = sqrt(r2);
-  if (r2 < H2i) iact_nonsym_density(k, r, dx, dv, mj, Hinv_i, di);
+  const double r = sqrt(r2), rinv = iact_rinv(r);
+  if (r2 < H2i) iact_density_term(k, r, rinv, dx, dv, mj, Hinv_i, di);
   if (r2 < H2j) {
     const double mdx[3] = {-dx[0], -dx[1], -dx[2]};
     const double mdv[3] = {-dv[0], -dv[1], -dv[2]};
-    iact_nonsym_density(k, r, mdx, mdv, mi, Hinv_j, dj);
+    iact_density_term(k, r, rinv, mdx, mdv, mi, Hinv_j, dj);
   }
 }
 
@@ -75,13 +87,19 @@ static inline void iact_density_self(const struct kernel *k, double mi,
   di->wcount_dh += k->dim * w0;
 }
 
-/** What the force loop reads of one particle (set by prepare force). */
+/**
+ * What the force loop reads of one particle (set by prepare force). The reciprocals
+ * 1/m and 1/ρ are taken once per particle, so that a pair divides only twice (1/r and
+ * the mean density of the viscosity).
+ */
 struct force_in {
   double m;           /*!< mass */
+  double minv;        /*!< 1/m */
   double H;           /*!< search radius γ_K h */
   double Hinv;        /*!< 1/H */
   double dwscale;     /*!< C/H^(d+1), so ∂W/∂r = dwscale · w'(q) */
   double rho;         /*!< density */
+  double rhoinv;      /*!< 1/ρ */
   double P_over_rho2; /*!< P/ρ² */
   double c;           /*!< sound speed */
   double f;           /*!< grad-h term f */
@@ -101,10 +119,12 @@ struct force_acc {
 static inline void iact_force_in(const struct kernel *k, const struct part *p,
                                  struct force_in *fi) {
   fi->m = p->m;
+  fi->minv = 1.0 / p->m;
   fi->H = k->gamma * p->h;
   fi->Hinv = 1.0 / fi->H;
   fi->dwscale = k->norm / (kernel_pow_dim(k->dim, fi->H) * fi->H);
   fi->rho = p->density.rho;
+  fi->rhoinv = 1.0 / p->density.rho;
   fi->P_over_rho2 = p->force.pressure / (p->density.rho * p->density.rho);
   fi->c = p->force.soundspeed;
   fi->f = p->force.f_gradh;
@@ -114,6 +134,7 @@ static inline void iact_force_in(const struct kernel *k, const struct part *p,
 /** The quantities of one force pair that both sides use (equations.md §4). */
 struct force_pair {
   double r;      /*!< distance */
+  double rinv;   /*!< 1/r */
   double wij;    /*!< v_ij · x_ij */
   double acc;    /*!< sph + visc */
   double visc;   /*!< viscous term */
@@ -129,21 +150,22 @@ struct force_pair {
 static inline void iact_force_pair(const struct kernel *k, double r2, const double dx[3],
                                    const double dv[3], const struct force_in *pi,
                                    const struct force_in *pj, struct force_pair *fp) {
-  const double r = sqrt(r2);
+  const double r = sqrt(r2), rinv = 1.0 / r;
   double w, dwi = 0.0, dwj = 0.0;
   if (r < pi->H) kernel_deval(k, r * pi->Hinv, &w, &dwi);
   if (r < pj->H) kernel_deval(k, r * pj->Hinv, &w, &dwj);
   const double Wi = pi->dwscale * dwi;
   const double Wj = pj->dwscale * dwj;
-  const double fij = 1.0 - pi->f / pj->m;
-  const double fji = 1.0 - pj->f / pi->m;
+  const double fij = 1.0 - pi->f * pj->minv;  /* 1 − f_i/m_j */
+  const double fji = 1.0 - pj->f * pi->minv;  /* 1 − f_j/m_i */
   const double wij = dv[0] * dx[0] + dv[1] * dx[1] + dv[2] * dx[2];
-  const double mu = fmin(wij, 0.0) / r;
+  const double mu = fmin(wij, 0.0) * rinv;
   const double vsig = pi->c + pj->c - 3.0 * mu;
   const double Pi = -0.25 * vsig * (pi->B + pj->B) * mu / ((pi->rho + pj->rho) / 2.0);
-  const double visc = 0.5 * Pi * (fij * Wi + fji * Wj) / r;
-  const double sph = (fij * pi->P_over_rho2 * Wi + fji * pj->P_over_rho2 * Wj) / r;
+  const double visc = 0.5 * Pi * (fij * Wi + fji * Wj) * rinv;
+  const double sph = (fij * pi->P_over_rho2 * Wi + fji * pj->P_over_rho2 * Wj) * rinv;
   fp->r = r;
+  fp->rinv = rinv;
   fp->wij = wij;
   fp->acc = sph + visc;
   fp->visc = visc;
@@ -162,9 +184,9 @@ static inline void iact_force_apply_i(const struct force_pair *fp, const double 
   ai->a[0] -= mja * dx[0];
   ai->a[1] -= mja * dx[1];
   ai->a[2] -= mja * dx[2];
-  ai->u_dt += pj->m * (fp->fij * pi->P_over_rho2 * fp->wij * fp->Wi / fp->r +
+  ai->u_dt += pj->m * (fp->fij * pi->P_over_rho2 * fp->wij * fp->Wi * fp->rinv +
                        0.5 * fp->visc * fp->wij);
-  ai->h_dt -= pj->m * (fp->wij / fp->r) / pj->rho * fp->fij * fp->Wi;
+  ai->h_dt -= pj->m * (fp->wij * fp->rinv) * pj->rhoinv * fp->fij * fp->Wi;
   ai->v_sig = fmax(ai->v_sig, fp->vsig);
 }
 

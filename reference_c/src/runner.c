@@ -77,6 +77,22 @@ void runner_active_box(const struct refsph_engine *e, const struct cell *other,
   *reach = e->kernel.gamma * other->h_max;
 }
 
+void runner_frame_of(const struct refsph_engine *e, const struct cell *a, const struct cell *b,
+                     struct runner_frame *f) {
+  const struct cell_geom *g = &e->s.geom;
+  f->ok = 1;
+  for (int k = 0; k < 3; k++) {
+    f->ref[k] = a->loc[k] + 0.5 * a->width[k];
+    if (k >= g->dim) continue;
+    const double cb = b->loc[k] + 0.5 * b->width[k];
+    const double ext_a = 0.5 * a->width[k] + a->dx_max;
+    const double ext_b = fabs(cell_wrap(cb - f->ref[k], g->box[k], g->half[k])) +
+                         0.5 * b->width[k] + b->dx_max;
+    /* A relative margin keeps rounding on the safe side (as cell_within does). */
+    if ((ext_a + ext_b) * (1.0 + 1e-10) >= g->half[k]) f->ok = 0;
+  }
+}
+
 /** @brief Free a cache's arrays. */
 static void runner_cache_clean(struct cache *c) {
   free(c->idx);
@@ -136,14 +152,20 @@ int runner_reserve(struct runner *r, int cap) {
   free(r->right);
   free(r->fin);
   free(r->facc);
+  free(r->r2);
+  free(r->cand);
   r->scratch_cap = 0;
+  r->r2 = malloc(n * sizeof *r->r2);
+  r->cand = malloc(n * sizeof *r->cand);
   r->list = malloc(n * sizeof *r->list);
   r->list_wide = malloc(n * sizeof *r->list_wide);
   r->left = malloc(n * sizeof *r->left);
   r->right = malloc(n * sizeof *r->right);
   r->fin = malloc(n * sizeof *r->fin);
   r->facc = malloc(n * sizeof *r->facc);
-  if (!r->list || !r->list_wide || !r->left || !r->right || !r->fin || !r->facc) goto fail;
+  if (!r->list || !r->list_wide || !r->left || !r->right || !r->fin || !r->facc || !r->r2 ||
+      !r->cand)
+    goto fail;
   if (runner_cache_init(&r->ci, cap) != REFSPH_OK) goto fail;
   if (runner_cache_init(&r->cj, cap) != REFSPH_OK) goto fail;
   r->scratch_cap = cap;
@@ -164,6 +186,10 @@ void runner_clean(struct runner *r) {
   free(r->right);
   free(r->fin);
   free(r->facc);
+  free(r->r2);
+  free(r->cand);
+  r->r2 = NULL;
+  r->cand = NULL;
   r->list = r->list_wide = NULL;
   r->left = r->right = NULL;
   r->fin = NULL;

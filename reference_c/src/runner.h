@@ -12,6 +12,7 @@
 
 #include <stddef.h>
 
+#include "cell.h"
 #include "iact.h"
 #include "part.h"
 
@@ -51,9 +52,77 @@ struct runner {
   double *right;       /*!< ghost: upper bracket per particle of the cell */
   struct force_in *fin;   /*!< gather force: inputs of the cell's particles */
   struct force_acc *facc; /*!< gather force: accumulators of the cell's particles */
+  double *r2;          /*!< pair loops: squared distances of one particle to a cache */
+  int *cand;           /*!< pair loops: the cache entries within reach of it */
   int scratch_cap;     /*!< capacity of the arrays above */
   int h_iterations;    /*!< most re-summations of an h solve in this run */
 };
+
+/**
+ * A frame for a pair loop: a reference point R such that every cached particle, moved
+ * to its periodic image nearest R (runner_frame_x), is within a quarter box of it on
+ * every axis; then x_i − x_j of two such images *is* the minimum image, and the inner
+ * loops subtract positions without wrapping each separation. A particle that needs no
+ * move keeps its bits, so those separations are the ones cell_wrap would give.
+ */
+struct runner_frame {
+  int ok;        /*!< 1: images in the frame; 0: the cells span too much of the box
+                      (tiny boxes), the loops wrap every separation instead */
+  double ref[3]; /*!< R (the first cell's centre) */
+};
+
+/**
+ * @brief The frame of the particles of boxes @p a and @p b (may be the same), each
+ * grown by its dx_max: R = a's centre, ok if both boxes' extents about R add up to
+ * less than half the box on every active axis.
+ */
+void runner_frame_of(const struct refsph_engine *e, const struct cell *a, const struct cell *b,
+                     struct runner_frame *f);
+
+/** @brief Coordinate @p x on axis @p k as its image nearest the frame's R (x if !ok). */
+static inline double runner_frame_x(const struct runner_frame *f, const struct cell_geom *g,
+                                    int k, double x) {
+  if (!f->ok || k >= g->dim) return x;
+  const double d = x - f->ref[k];
+  return d > g->half[k] ? x - g->box[k] : d < -g->half[k] ? x + g->box[k] : x;
+}
+
+/**
+ * @brief A separation x_i − x_j on axis @p k: plain in a frame, else wrapped
+ * (@p wrap = !frame.ok; a loop-invariant flag, so the compiler unswitches the loops).
+ */
+static inline double runner_sep(const struct cell_geom *g, int k, double xi, double xj,
+                                int wrap) {
+  const double d = xi - xj;
+  return wrap ? cell_wrap(d, g->box[k], g->half[k]) : d;
+}
+
+/**
+ * @brief The entries of cache @p c in [@p from, @p to) within reach of a particle at
+ * (@p xi, @p yi, @p zi) with squared search radius @p H2i: r² < H_i² or r² < H_j²
+ * (the symmetric loops' test). The squared distances go to @p r2 (indexed by entry,
+ * a loop without branches that the compiler vectorises), the entries within reach,
+ * in order, to @p cand.
+ * @return the number of entries in @p cand
+ */
+static inline int runner_candidates(const struct cell_geom *g, const struct cache *c,
+                                    int from, int to, double xi, double yi, double zi,
+                                    double H2i, int wrap, double *restrict r2,
+                                    int *restrict cand) {
+  const double *restrict x = c->x, *restrict y = c->y, *restrict z = c->z;
+  const double *restrict H2 = c->H2;
+  for (int j = from; j < to; j++) {
+    const double dx = runner_sep(g, 0, xi, x[j], wrap), dy = runner_sep(g, 1, yi, y[j], wrap),
+                 dz = runner_sep(g, 2, zi, z[j], wrap);
+    r2[j] = dx * dx + dy * dy + dz * dz;
+  }
+  int n = 0;
+  for (int j = from; j < to; j++) {
+    cand[n] = j;
+    n += (r2[j] < H2i) | (r2[j] < H2[j]);
+  }
+  return n;
+}
 
 /** @brief Size the runner's scratch for cells of up to @p cap particles. @return 0 or ENOMEM */
 int runner_reserve(struct runner *r, int cap);

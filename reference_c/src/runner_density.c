@@ -33,11 +33,14 @@ static void runner_density_add(struct part *p, const struct part_density *a) {
  * @param act bins pair leaves: the other side's active box (runner_active_box) and
  * its reach @p act_reach, or NULL: an inactive particle meets only active ones, so
  * one beyond it is left out (it would add to no kept sum; the order is unchanged)
+ * @param f the loop's frame: positions are cached as their images in it
  */
 static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
                                  const struct cell *cell, const struct cell *other,
                                  double reach, double grow, int own_h,
-                                 const struct cell *act, double act_reach) {
+                                 const struct cell *act, double act_reach,
+                                 const struct runner_frame *f) {
+  const struct cell_geom *g = &e->s.geom;
   const struct part *parts = e->s.parts + cell->offset;
   const double gamma = e->kernel.gamma;
   int n = 0, nact = 0;
@@ -53,9 +56,9 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
          !cell_within(cell_point_dist2(&e->s.geom, act, p->x), fmax(H, act_reach))))
       continue;
     c->idx[n] = (int)cell->offset + i;
-    c->x[n] = p->x[0];
-    c->y[n] = p->x[1];
-    c->z[n] = p->x[2];
+    c->x[n] = runner_frame_x(f, g, 0, p->x[0]);
+    c->y[n] = runner_frame_x(f, g, 1, p->x[1]);
+    c->z[n] = runner_frame_x(f, g, 2, p->x[2]);
     c->vx[n] = p->v_pred[0];
     c->vy[n] = p->v_pred[1];
     c->vz[n] = p->v_pred[2];
@@ -71,18 +74,45 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
   c->nact = nact;
 }
 
-/** @brief One cached pair: the symmetric density sums if they interact. */
-static inline void runner_density_pair(const struct kernel *k, const struct cell_geom *g,
-                                       const struct cache *a, int i, struct cache *b, int j,
-                                       struct part_density *ai) {
-  const double dx[3] = {cell_wrap(a->x[i] - b->x[j], g->box[0], g->half[0]),
-                        cell_wrap(a->y[i] - b->y[j], g->box[1], g->half[1]),
-                        cell_wrap(a->z[i] - b->z[j], g->box[2], g->half[2])};
-  const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-  if (r2 >= a->H2[i] && r2 >= b->H2[j]) return;
+/** @brief One cached pair at squared distance @p r2 within reach: the symmetric sums. */
+static inline void runner_density_pair_at(const struct kernel *k, const struct cell_geom *g,
+                                          const struct cache *a, int i, struct cache *b, int j,
+                                          double r2, int wrap, struct part_density *ai) {
+  const double dx[3] = {runner_sep(g, 0, a->x[i], b->x[j], wrap),
+                        runner_sep(g, 1, a->y[i], b->y[j], wrap),
+                        runner_sep(g, 2, a->z[i], b->z[j], wrap)};
   const double dv[3] = {a->vx[i] - b->vx[j], a->vy[i] - b->vy[j], a->vz[i] - b->vz[j]};
   iact_density(k, r2, dx, dv, a->m[i], b->m[j], a->H2[i], b->H2[j], a->Hinv[i], b->Hinv[j],
                ai, &b->dacc[j]);
+}
+
+/** @brief One cached pair: the symmetric density sums if they interact. */
+static inline void runner_density_pair(const struct kernel *k, const struct cell_geom *g,
+                                       const struct cache *a, int i, struct cache *b, int j,
+                                       int wrap, struct part_density *ai) {
+  const double dx = runner_sep(g, 0, a->x[i], b->x[j], wrap),
+               dy = runner_sep(g, 1, a->y[i], b->y[j], wrap),
+               dz = runner_sep(g, 2, a->z[i], b->z[j], wrap);
+  const double r2 = dx * dx + dy * dy + dz * dz;
+  if (r2 >= a->H2[i] && r2 >= b->H2[j]) return;
+  runner_density_pair_at(k, g, a, i, b, j, r2, wrap, ai);
+}
+
+/**
+ * @brief Particle @p i of cache @p a against the entries [@p from, @p to) of cache @p b:
+ * the entries within reach first (runner_candidates), then the pair terms, in order.
+ */
+static inline void runner_density_row(struct runner *r, const struct cache *a, int i,
+                                      struct cache *b, int from, int to, int wrap,
+                                      struct part_density *ai) {
+  const struct kernel *k = &r->e->kernel;
+  const struct cell_geom *g = &r->e->s.geom;
+  const int n = runner_candidates(g, b, from, to, a->x[i], a->y[i], a->z[i], a->H2[i], wrap,
+                                  r->r2, r->cand);
+  for (int l = 0; l < n; l++) {
+    const int j = r->cand[l];
+    runner_density_pair_at(k, g, a, i, b, j, r->r2[j], wrap, ai);
+  }
 }
 
 /** @brief Symmetric density sums of a leaf with itself (self term included). */
@@ -91,7 +121,10 @@ static void runner_doself_density_leaf(struct runner *r, const struct cell *cell
   const struct kernel *k = &e->kernel;
   const struct cell_geom *g = &e->s.geom;
   struct cache *c = &r->ci;
-  runner_cache_density(e, c, cell, NULL, 0.0, 0.0, 1, NULL, 0.0);
+  struct runner_frame f;
+  runner_frame_of(e, cell, cell, &f);
+  const int wrap = !f.ok;
+  runner_cache_density(e, c, cell, NULL, 0.0, 0.0, 1, NULL, 0.0, &f);
   /* Only pairs with an active particle count (every pair in global mode). An inactive
    * a meets only the active b > a (from c->act, q the first of them): the pairs are
    * visited in the same order as by the full double loop, so every sum that is kept
@@ -102,9 +135,10 @@ static void runner_doself_density_leaf(struct runner *r, const struct cell *cell
     iact_density_self(k, c->m[a], &acc);
     while (q < c->nact && c->act[q] <= a) q++;
     if (c->active[a]) {
-      for (int b = a + 1; b < c->n; b++) runner_density_pair(k, g, c, a, c, b, &acc);
+      runner_density_row(r, c, a, c, a + 1, c->n, wrap, &acc);
     } else {
-      for (int l = q; l < c->nact; l++) runner_density_pair(k, g, c, a, c, c->act[l], &acc);
+      for (int l = q; l < c->nact; l++)
+        runner_density_pair(k, g, c, a, c, c->act[l], wrap, &acc);
     }
     c->dacc[a] = acc;
   }
@@ -131,11 +165,14 @@ static void runner_dopair_density_leaf(struct runner *r, const struct cell *ci,
     act_ci = &act_i;
     act_cj = &act_j;
   }
+  struct runner_frame f;
+  runner_frame_of(e, ci, cj, &f);
+  const int wrap = !f.ok;
   runner_cache_density(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, 1,
-                       act_cj, reach_j);
+                       act_cj, reach_j, &f);
   if (a->n == 0) return;
   runner_cache_density(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, 1,
-                       act_ci, reach_i);
+                       act_ci, reach_i, &f);
   if (b->n == 0) return;
   /* Only pairs with an active particle count: an inactive i meets only b's active j
    * (b->act), in the same order as the full double loop (see the self loop). */
@@ -143,9 +180,10 @@ static void runner_dopair_density_leaf(struct runner *r, const struct cell *ci,
   for (int i = 0; i < a->n; i++) {
     struct part_density acc = a->dacc[i];
     if (a->active[i]) {
-      for (int j = 0; j < b->n; j++) runner_density_pair(k, g, a, i, b, j, &acc);
+      runner_density_row(r, a, i, b, 0, b->n, wrap, &acc);
     } else {
-      for (int l = 0; l < b->nact; l++) runner_density_pair(k, g, a, i, b, b->act[l], &acc);
+      for (int l = 0; l < b->nact; l++)
+        runner_density_pair(k, g, a, i, b, b->act[l], wrap, &acc);
     }
     a->dacc[i] = acc;
   }
@@ -182,19 +220,24 @@ static void runner_gather_density_rec(struct runner *r, const struct cell *tc, i
   const struct kernel *k = &e->kernel;
   const struct cell_geom *g = &e->s.geom;
   struct cache *c = &r->cj;
+  struct runner_frame f;
+  runner_frame_of(e, tc, b, &f);
+  const int wrap = !f.ok;
   /* Only j within H_max of tc's box (grown by its drift) can be anyone's neighbour. */
-  runner_cache_density(e, c, b, tc, H_max + tc->dx_max, 0.0, 0, NULL, 0.0);
+  runner_cache_density(e, c, b, tc, H_max + tc->dx_max, 0.0, 0, NULL, 0.0, &f);
   if (c->n == 0) return;
   for (int l = 0; l < n; l++) {
     struct part *pi = &e->s.parts[list[l]];
     const double H = k->gamma * pi->h, H2 = H * H, Hinv = 1.0 / H;
     if (!cell_within(cell_point_dist2(g, b, pi->x), H + b->dx_max)) continue;
+    const double xi[3] = {runner_frame_x(&f, g, 0, pi->x[0]), runner_frame_x(&f, g, 1, pi->x[1]),
+                          runner_frame_x(&f, g, 2, pi->x[2])};
     struct part_density acc = pi->density;
     for (int j = 0; j < c->n; j++) {
       if (c->idx[j] == list[l]) continue;
-      const double dx[3] = {cell_wrap(pi->x[0] - c->x[j], g->box[0], g->half[0]),
-                            cell_wrap(pi->x[1] - c->y[j], g->box[1], g->half[1]),
-                            cell_wrap(pi->x[2] - c->z[j], g->box[2], g->half[2])};
+      const double dx[3] = {runner_sep(g, 0, xi[0], c->x[j], wrap),
+                            runner_sep(g, 1, xi[1], c->y[j], wrap),
+                            runner_sep(g, 2, xi[2], c->z[j], wrap)};
       const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
       if (r2 >= H2) continue;
       const double dv[3] = {pi->v_pred[0] - c->vx[j], pi->v_pred[1] - c->vy[j],

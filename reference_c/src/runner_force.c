@@ -39,10 +39,13 @@ static inline void runner_force_ngb_bin(struct force_acc *a, int b) {
  * its reach @p act_reach, or NULL: an inactive particle meets only active ones, so
  * one beyond it is left out. It would interact with nothing, so the other sums and
  * their order are unchanged.
+ * @param f the loop's frame: positions are cached as their images in it
  */
 static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
                                const struct cell *cell, const struct cell *other, double reach,
-                               double grow, const struct cell *act, double act_reach) {
+                               double grow, const struct cell *act, double act_reach,
+                               const struct runner_frame *f) {
+  const struct cell_geom *g = &e->s.geom;
   const struct part *parts = e->s.parts + cell->offset;
   const struct kernel *k = &e->kernel;
   int n = 0, nact = 0;
@@ -58,9 +61,9 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
          !cell_within(cell_point_dist2(&e->s.geom, act, p->x), fmax(H, act_reach))))
       continue;
     c->idx[n] = (int)cell->offset + i;
-    c->x[n] = p->x[0];
-    c->y[n] = p->x[1];
-    c->z[n] = p->x[2];
+    c->x[n] = runner_frame_x(f, g, 0, p->x[0]);
+    c->y[n] = runner_frame_x(f, g, 1, p->x[1]);
+    c->z[n] = runner_frame_x(f, g, 2, p->x[2]);
     c->vx[n] = p->v_pred[0];
     c->vy[n] = p->v_pred[1];
     c->vz[n] = p->v_pred[2];
@@ -76,26 +79,56 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
   c->nact = nact;
 }
 
-/** @brief One cached pair of particles: the symmetric force if they interact. */
-static inline void runner_force_pair(const struct kernel *k, const struct cell_geom *g,
-                                     struct cache *a, int i, struct cache *b, int j,
-                                     struct force_acc *ai) {
-  const double dx[3] = {cell_wrap(a->x[i] - b->x[j], g->box[0], g->half[0]),
-                        cell_wrap(a->y[i] - b->y[j], g->box[1], g->half[1]),
-                        cell_wrap(a->z[i] - b->z[j], g->box[2], g->half[2])};
-  const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-  if (r2 == 0.0 || (r2 >= a->H2[i] && r2 >= b->H2[j])) return;
+/** @brief One cached pair at squared distance @p r2 within reach: the symmetric force. */
+static inline void runner_force_pair_at(const struct kernel *k, const struct cell_geom *g,
+                                        struct cache *a, int i, struct cache *b, int j,
+                                        double r2, int wrap, struct force_acc *ai) {
+  if (r2 == 0.0) return;
+  const double dx[3] = {runner_sep(g, 0, a->x[i], b->x[j], wrap),
+                        runner_sep(g, 1, a->y[i], b->y[j], wrap),
+                        runner_sep(g, 2, a->z[i], b->z[j], wrap)};
   const double dv[3] = {a->vx[i] - b->vx[j], a->vy[i] - b->vy[j], a->vz[i] - b->vz[j]};
   iact_force(k, r2, dx, dv, &a->fin[i], &b->fin[j], ai, &b->facc[j]);
   runner_force_ngb_bin(ai, b->bin[j]);
   runner_force_ngb_bin(&b->facc[j], a->bin[i]);
 }
 
+/** @brief One cached pair of particles: the symmetric force if they interact. */
+static inline void runner_force_pair(const struct kernel *k, const struct cell_geom *g,
+                                     struct cache *a, int i, struct cache *b, int j, int wrap,
+                                     struct force_acc *ai) {
+  const double dx = runner_sep(g, 0, a->x[i], b->x[j], wrap),
+               dy = runner_sep(g, 1, a->y[i], b->y[j], wrap),
+               dz = runner_sep(g, 2, a->z[i], b->z[j], wrap);
+  const double r2 = dx * dx + dy * dy + dz * dz;
+  if (r2 >= a->H2[i] && r2 >= b->H2[j]) return;
+  runner_force_pair_at(k, g, a, i, b, j, r2, wrap, ai);
+}
+
+/**
+ * @brief Particle @p i of cache @p a against the entries [@p from, @p to) of cache @p b:
+ * the entries within reach first (runner_candidates), then the pair terms, in order.
+ */
+static inline void runner_force_row(struct runner *r, struct cache *a, int i, struct cache *b,
+                                    int from, int to, int wrap, struct force_acc *ai) {
+  const struct kernel *k = &r->e->kernel;
+  const struct cell_geom *g = &r->e->s.geom;
+  const int n = runner_candidates(g, b, from, to, a->x[i], a->y[i], a->z[i], a->H2[i], wrap,
+                                  r->r2, r->cand);
+  for (int l = 0; l < n; l++) {
+    const int j = r->cand[l];
+    runner_force_pair_at(k, g, a, i, b, j, r->r2[j], wrap, ai);
+  }
+}
+
 /** @brief Symmetric force sums of a leaf with itself. */
 static void runner_doself_force_leaf(struct runner *r, const struct cell *cell) {
   const struct refsph_engine *e = r->e;
   struct cache *c = &r->ci;
-  runner_cache_force(e, c, cell, NULL, 0.0, 0.0, NULL, 0.0);
+  struct runner_frame f;
+  runner_frame_of(e, cell, cell, &f);
+  const int wrap = !f.ok;
+  runner_cache_force(e, c, cell, NULL, 0.0, 0.0, NULL, 0.0, &f);
   /* Only pairs with an active particle count (every pair in global mode): an inactive
    * i meets only the active j > i (c->act from q), in the order of the full double
    * loop, so the kept sums round the same; O(active x count) work. */
@@ -104,10 +137,10 @@ static void runner_doself_force_leaf(struct runner *r, const struct cell *cell) 
     struct force_acc acc = c->facc[i];
     while (q < c->nact && c->act[q] <= i) q++;
     if (c->active[i]) {
-      for (int j = i + 1; j < c->n; j++) runner_force_pair(&e->kernel, &e->s.geom, c, i, c, j, &acc);
+      runner_force_row(r, c, i, c, i + 1, c->n, wrap, &acc);
     } else {
       for (int l = q; l < c->nact; l++)
-        runner_force_pair(&e->kernel, &e->s.geom, c, i, c, c->act[l], &acc);
+        runner_force_pair(&e->kernel, &e->s.geom, c, i, c, c->act[l], wrap, &acc);
     }
     c->facc[i] = acc;
   }
@@ -132,21 +165,24 @@ static void runner_dopair_force_leaf(struct runner *r, const struct cell *ci,
     act_ci = &act_i;
     act_cj = &act_j;
   }
+  struct runner_frame f;
+  runner_frame_of(e, ci, cj, &f);
+  const int wrap = !f.ok;
   runner_cache_force(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, act_cj,
-                     reach_j);
+                     reach_j, &f);
   if (a->n == 0) return;
   runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, act_ci,
-                     reach_i);
+                     reach_i, &f);
   if (b->n == 0) return;
   /* An inactive i meets only b's active j (b->act), in the full loop's order. */
   if (a->nact == 0 && b->nact == 0) return;
   for (int i = 0; i < a->n; i++) {
     struct force_acc acc = a->facc[i];
     if (a->active[i]) {
-      for (int j = 0; j < b->n; j++) runner_force_pair(&e->kernel, &e->s.geom, a, i, b, j, &acc);
+      runner_force_row(r, a, i, b, 0, b->n, wrap, &acc);
     } else {
       for (int l = 0; l < b->nact; l++)
-        runner_force_pair(&e->kernel, &e->s.geom, a, i, b, b->act[l], &acc);
+        runner_force_pair(&e->kernel, &e->s.geom, a, i, b, b->act[l], wrap, &acc);
     }
     a->facc[i] = acc;
   }
@@ -187,7 +223,10 @@ static void runner_gather_force_rec(struct runner *r, const struct cell *tc,
     return;
   }
   struct cache *c = &r->cj;
-  runner_cache_force(e, c, b, box, k->gamma * box->h_max, box->dx_max, NULL, 0.0);
+  struct runner_frame f;
+  runner_frame_of(e, box, b, &f);
+  const int wrap = !f.ok;
+  runner_cache_force(e, c, b, box, k->gamma * box->h_max, box->dx_max, NULL, 0.0, &f);
   if (c->n == 0) return;
   const double H_b = k->gamma * b->h_max;
   for (int l = 0; l < tc->count; l++) {
@@ -197,12 +236,14 @@ static void runner_gather_force_rec(struct runner *r, const struct cell *tc,
     const struct force_in *fi = &r->fin[l];
     if (!cell_within(cell_point_dist2(g, b, pi->x), fmax(fi->H, H_b) + b->dx_max)) continue;
     const double H2i = fi->H * fi->H;
+    const double xi[3] = {runner_frame_x(&f, g, 0, pi->x[0]), runner_frame_x(&f, g, 1, pi->x[1]),
+                          runner_frame_x(&f, g, 2, pi->x[2])};
     struct force_acc acc = r->facc[l];
     for (int j = 0; j < c->n; j++) {
       if (c->idx[j] == pi_index) continue;
-      const double dx[3] = {cell_wrap(pi->x[0] - c->x[j], g->box[0], g->half[0]),
-                            cell_wrap(pi->x[1] - c->y[j], g->box[1], g->half[1]),
-                            cell_wrap(pi->x[2] - c->z[j], g->box[2], g->half[2])};
+      const double dx[3] = {runner_sep(g, 0, xi[0], c->x[j], wrap),
+                            runner_sep(g, 1, xi[1], c->y[j], wrap),
+                            runner_sep(g, 2, xi[2], c->z[j], wrap)};
       const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
       if (r2 == 0.0 || (r2 >= H2i && r2 >= c->H2[j])) continue;
       const double dv[3] = {pi->v_pred[0] - c->vx[j], pi->v_pred[1] - c->vy[j],
