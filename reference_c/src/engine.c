@@ -181,6 +181,8 @@ int engine_rebuild_if_needed(struct refsph_engine *e) {
 int engine_hydro(struct refsph_engine *e, bool with_force) {
   int status = engine_prepare_density(e);
   if (status != REFSPH_OK) return status;
+  /* Bins: the inactive particles' force inputs (the ghosts set the active ones'). */
+  if (with_force && e->bins) runner_do_force_in(e, true);
   const int phases = engine_phase_density | (with_force ? engine_phase_force : 0);
   if ((status = engine_run_graph(e, phases)) != REFSPH_OK) return status;
   if ((status = engine_ghost_errors(e)) != REFSPH_OK) return status;
@@ -200,6 +202,7 @@ int engine_force(struct refsph_engine *e) {
   int status;
   if ((status = engine_rebuild_if_needed(e)) != REFSPH_OK) return status;
   runner_do_reset_acceleration(e);
+  runner_do_force_in(e, false);  /* the state may have been set since the ghost */
   if ((status = engine_run_graph(e, engine_phase_force)) != REFSPH_OK) return status;
   runner_do_end_force(e);
   return REFSPH_OK;

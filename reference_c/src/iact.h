@@ -87,25 +87,6 @@ static inline void iact_density_self(const struct kernel *k, double mi,
   di->wcount_dh += k->dim * w0;
 }
 
-/**
- * What the force loop reads of one particle (set by prepare force). The reciprocals
- * 1/m and 1/ρ are taken once per particle, so that a pair divides only twice (1/r and
- * the mean density of the viscosity).
- */
-struct force_in {
-  double m;           /*!< mass */
-  double minv;        /*!< 1/m */
-  double H;           /*!< search radius γ_K h */
-  double Hinv;        /*!< 1/H */
-  double dwscale;     /*!< C/H^(d+1), so ∂W/∂r = dwscale · w'(q) */
-  double rho;         /*!< density */
-  double rhoinv;      /*!< 1/ρ */
-  double P_over_rho2; /*!< P/ρ² */
-  double c;           /*!< sound speed */
-  double f;           /*!< grad-h term f */
-  double B;           /*!< Balsara-weighted α */
-};
-
 /** Force accumulators of one particle. */
 struct force_acc {
   double a[3]; /*!< acceleration */
@@ -115,7 +96,7 @@ struct force_acc {
   int min_ngb;  /*!< smallest bin > 0 of the neighbours (set by the loops, not the pair term) */
 };
 
-/** @brief Fill @p fi from a particle after prepare force. */
+/** @brief Fill @p fi from a particle after prepare force (struct force_in, part.h). */
 static inline void iact_force_in(const struct kernel *k, const struct part *p,
                                  struct force_in *fi) {
   fi->m = p->m;

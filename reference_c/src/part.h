@@ -44,24 +44,50 @@ struct part_force {
   double v_sig;        /*!< maximal signal velocity (starts at 2c) */
 };
 
-/** One particle. */
+/**
+ * What the force loop reads of one particle, derived from it once per step (the
+ * ghost for an active particle, after prepare force; engine.c before the force loop
+ * for the others) instead of in every pair task that caches it. The reciprocals 1/m
+ * and 1/ρ are taken here, so that a pair divides only twice (1/r and the mean
+ * density of the viscosity).
+ */
+struct force_in {
+  double m;           /*!< mass */
+  double minv;        /*!< 1/m */
+  double H;           /*!< search radius γ_K h */
+  double Hinv;        /*!< 1/H */
+  double dwscale;     /*!< C/H^(d+1), so ∂W/∂r = dwscale · w'(q) */
+  double rho;         /*!< density */
+  double rhoinv;      /*!< 1/ρ */
+  double P_over_rho2; /*!< P/ρ² */
+  double c;           /*!< sound speed */
+  double f;           /*!< grad-h term f */
+  double B;           /*!< Balsara-weighted α */
+};
+
+/**
+ * One particle. The fields every pair loop reads when it caches a cell (x, v_pred,
+ * h, m: 64 bytes) come first, then the time bin, so that caching touches as few
+ * cache lines of the particle as it can.
+ */
 struct part {
-  int64_t id;          /*!< unique id (input) */
-  size_t index;        /*!< creation index: position in the input arrays */
   double x[3];         /*!< position, wrapped into [0, L) on active axes */
-  double v[3];         /*!< full velocity (v_half between kick1 and kick2): field "v_full" */
   double v_pred[3];    /*!< predicted velocity, used by the loops: field "v" */
-  double m;            /*!< mass */
   double h;            /*!< smoothing length (predicted, then solved by the ghost) */
-  double u;            /*!< full specific internal energy (u_half inside a step): "u_full" */
-  double u_pred;       /*!< predicted u, used by prepare force: field "u" */
-  double x_diff[3];    /*!< displacement since the last rebuild (drift only) */
-  struct part_density density; /*!< see struct part_density */
-  struct part_force force;     /*!< see struct part_force */
-  int h_unconverged;   /*!< set by the ghost if the h solve failed */
+  double m;            /*!< mass */
   int time_bin;        /*!< time bin (bins; 0 = no step yet, always 0 in global mode) */
   int min_ngb;         /*!< smallest bin > 0 among the force neighbours (57 if none) */
   int wakeup;          /*!< smallest new bin of an active neighbour that woke it (57: none) */
+  int h_unconverged;   /*!< set by the ghost if the h solve failed */
+  struct force_in fin; /*!< force-loop inputs (see struct force_in; valid in the force loop) */
+  struct part_density density; /*!< see struct part_density */
+  struct part_force force;     /*!< see struct part_force */
+  double v[3];         /*!< full velocity (v_half between kick1 and kick2): field "v_full" */
+  double u;            /*!< full specific internal energy (u_half inside a step): "u_full" */
+  double u_pred;       /*!< predicted u, used by prepare force: field "u" */
+  double x_diff[3];    /*!< displacement since the last rebuild (drift only) */
+  int64_t id;          /*!< unique id (input) */
+  size_t index;        /*!< creation index: position in the input arrays */
 };
 
 #endif /* REFSPH_PART_H */

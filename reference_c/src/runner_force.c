@@ -47,11 +47,10 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
                                const struct runner_frame *f) {
   const struct cell_geom *g = &e->s.geom;
   const struct part *parts = e->s.parts + cell->offset;
-  const struct kernel *k = &e->kernel;
   int n = 0, nact = 0;
   for (int i = 0; i < cell->count; i++) {
     const struct part *p = &parts[i];
-    const double H = k->gamma * p->h;
+    const double H = p->fin.H;
     if (other != NULL &&
         !cell_within(cell_point_dist2(&e->s.geom, other, p->x), fmax(H, reach) + grow))
       continue;
@@ -71,7 +70,7 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
     c->bin[n] = p->time_bin;
     c->active[n] = active;
     if (c->active[n]) c->act[nact++] = n;
-    iact_force_in(k, p, &c->fin[n]);
+    c->fin[n] = p->fin;
     runner_force_acc_zero(&c->facc[n]);
     n++;
   }
@@ -259,7 +258,7 @@ void runner_gather_force(struct runner *r, int tc) {
   const struct refsph_engine *e = r->e;
   const struct cell *tcell = &e->s.cells[tc];
   for (int l = 0; l < tcell->count; l++) {
-    iact_force_in(&e->kernel, &e->s.parts[tcell->offset + (size_t)l], &r->fin[l]);
+    r->fin[l] = e->s.parts[tcell->offset + (size_t)l].fin;
     runner_force_acc_zero(&r->facc[l]);
   }
   /* Bins: prune with the box of the cell's active particles (the same pairs, in the

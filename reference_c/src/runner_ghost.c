@@ -118,6 +118,7 @@ void runner_do_ghost(struct runner *r, int tc) {
       atomic_store_explicit(&e->ghost_failed, 1, memory_order_relaxed);
     }
     hydro_prepare_force(hp, p);
+    iact_force_in(k, p, &p->fin);
     p->min_ngb = TIMELINE_NO_BIN;
     if (k->gamma * p->h > coverage) atomic_store_explicit(&e->ghost_outgrown, 1, memory_order_relaxed);
   }

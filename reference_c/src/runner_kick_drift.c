@@ -113,6 +113,20 @@ static void runner_timestep_mapper(void *chunk, size_t count, void *extra) {
   ctx->partial[(size_t)(p - ctx->e->s.parts) / RUNNER_BLOCK] = dt;
 }
 
+/**
+ * @brief Mapper: the force-loop inputs (struct force_in) of the particles that are not
+ * active (dt = 0: all of them). Their h, ρ, P, c, f and α do not change in the step's
+ * graph, so these are the values a force task would read.
+ */
+static void runner_force_in_mapper(void *chunk, size_t count, void *extra) {
+  const struct runner_map_ctx *ctx = extra;
+  const bool inactive_only = ctx->dt != 0.0;
+  struct part *p = chunk;
+  for (size_t i = 0; i < count; i++)
+    if (!inactive_only || !engine_part_active(ctx->e, &p[i]))
+      iact_force_in(&ctx->e->kernel, &p[i], &p[i].fin);
+}
+
 /** @brief Run a mapper over all particles. */
 static void runner_map(struct refsph_engine *e, threadpool_map_function fn, double dt) {
   struct runner_map_ctx ctx = {e, dt, NULL};
@@ -127,6 +141,9 @@ void runner_do_reset_acceleration(struct refsph_engine *e) {
 }
 void runner_do_kick2(struct refsph_engine *e, double dt) { runner_map(e, runner_kick2_mapper, dt); }
 void runner_do_sync_predicted(struct refsph_engine *e) { runner_map(e, runner_sync_mapper, 0.0); }
+void runner_do_force_in(struct refsph_engine *e, bool inactive_only) {
+  runner_map(e, runner_force_in_mapper, inactive_only ? 1.0 : 0.0);
+}
 
 double runner_do_timestep(struct refsph_engine *e) {
   const size_t nb = (e->s.nparts + RUNNER_BLOCK - 1) / RUNNER_BLOCK;

@@ -7,6 +7,7 @@
 #define REFSPH_RUNNER_KICK_DRIFT_H
 
 #include <stddef.h>
+#include <stdbool.h>
 #include <stdint.h>
 
 struct refsph_engine;
@@ -31,6 +32,12 @@ void runner_do_kick2(struct refsph_engine *e, double dt);
 
 /** @brief Full v, u = the predicted (given) v, u: the state as given is synchronised. */
 void runner_do_sync_predicted(struct refsph_engine *e);
+
+/**
+ * @brief The force-loop inputs p->fin of every particle, or (@p inactive_only) of those
+ * that are not active; the ghost sets the active ones' (before a force loop).
+ */
+void runner_do_force_in(struct refsph_engine *e, bool inactive_only);
 
 /**
  * @brief The time step the state asks for: min over particles of the CFL and h-change

@@ -25,7 +25,7 @@ struct threadpool;
 struct error;
 
 /** Margin of the top-level cell size over the largest search radius. */
-#define SPACE_STRETCH 1.1
+#define SPACE_STRETCH 2.2
 /** A split cell with more than this many times max_parts_per_cell particles passes its
  * tasks to its children (400 → task cells of at most 1000 particles). */
 #define SPACE_TASK_SPLIT_FACTOR 2.5
