@@ -154,7 +154,15 @@ int runner_reserve(struct runner *r, int cap) {
   free(r->facc);
   free(r->r2);
   free(r->cand);
+  free(r->reach);
+  free(r->H2);
+  free(r->Hinv);
+  free(r->resum);
   r->scratch_cap = 0;
+  r->reach = malloc(n * sizeof *r->reach);
+  r->H2 = malloc(n * sizeof *r->H2);
+  r->Hinv = malloc(n * sizeof *r->Hinv);
+  r->resum = calloc(n, sizeof *r->resum);
   r->r2 = malloc(n * sizeof *r->r2);
   r->cand = malloc(n * sizeof *r->cand);
   r->list = malloc(n * sizeof *r->list);
@@ -164,7 +172,7 @@ int runner_reserve(struct runner *r, int cap) {
   r->fin = malloc(n * sizeof *r->fin);
   r->facc = malloc(n * sizeof *r->facc);
   if (!r->list || !r->list_wide || !r->left || !r->right || !r->fin || !r->facc || !r->r2 ||
-      !r->cand)
+      !r->cand || !r->reach || !r->H2 || !r->Hinv || !r->resum)
     goto fail;
   if (runner_cache_init(&r->ci, cap) != REFSPH_OK) goto fail;
   if (runner_cache_init(&r->cj, cap) != REFSPH_OK) goto fail;
@@ -188,8 +196,15 @@ void runner_clean(struct runner *r) {
   free(r->facc);
   free(r->r2);
   free(r->cand);
-  r->r2 = NULL;
-  r->cand = NULL;
+  free(r->reach);
+  free(r->H2);
+  free(r->Hinv);
+  free(r->resum);
+  free(r->ngb);
+  r->r2 = r->reach = r->H2 = r->Hinv = NULL;
+  r->cand = r->resum = NULL;
+  r->ngb = NULL;
+  r->nngb = r->ngb_cap = 0;
   r->list = r->list_wide = NULL;
   r->left = r->right = NULL;
   r->fin = NULL;
@@ -224,7 +239,7 @@ void runner_run_task(void *ctx, int runner, struct task *t) {
         for (int i = 0; i < c->count; i++)
           if (engine_part_active(e, &e->s.parts[c->offset + (size_t)i]))
             r->list[n++] = (int)c->offset + i;
-        runner_gather_density(r, t->ci, r->list, n);
+        runner_gather_density(r, t->ci, r->list, n, 0);
       } else if (t->subtype == task_subtype_limiter) {
         runner_do_limiter(r, t->ci);
       } else {

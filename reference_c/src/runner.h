@@ -40,6 +40,23 @@ struct cache {
   struct force_acc *facc;     /*!< force accumulators */
 };
 
+/**
+ * A neighbour candidate recorded by the ghost's first re-summation (a gather at trial
+ * radius H_i that keeps every j within RUNNER_NGB_REACH H_i), with what the density
+ * term of the pair needs: later trial radii within that reach are re-summed from these
+ * (runner_density_from_ngb) instead of by another gather over the neighbour cells.
+ */
+struct runner_ngb {
+  int pi;       /*!< the particle (index into space.parts) */
+  double r2;    /*!< |x_i − x_j|² */
+  double mj;    /*!< m_j */
+  double dx[3]; /*!< x_i − x_j */
+  double dv[3]; /*!< v_i − v_j */
+};
+
+/** Recorded reach of the ghost's first re-summation, over the trial search radius. */
+#define RUNNER_NGB_REACH 1.1
+
 /** One runner (thread of the task graph). Touched only by its own thread in a run. */
 struct runner {
   struct refsph_engine *e; /*!< the engine */
@@ -52,6 +69,12 @@ struct runner {
   double *right;       /*!< ghost: upper bracket per particle of the cell */
   struct force_in *fin;   /*!< gather force: inputs of the cell's particles */
   struct force_acc *facc; /*!< gather force: accumulators of the cell's particles */
+  double *reach;       /*!< ghost: radius of each particle's recorded candidates (0: none) */
+  double *H2, *Hinv;   /*!< ghost: H², 1/H of each particle re-summed from its candidates */
+  int *resum;          /*!< ghost: 1 for the particles re-summed from their candidates */
+  struct runner_ngb *ngb; /*!< ghost: recorded candidates, in gather order */
+  size_t nngb, ngb_cap;   /*!< entries in use, allocated */
+  int ngb_failed;      /*!< 1 if the candidates did not fit in memory (gather again) */
   double *r2;          /*!< pair loops: squared distances of one particle to a cache */
   int *cand;           /*!< pair loops: the cache entries within reach of it */
   int scratch_cap;     /*!< capacity of the arrays above */
@@ -182,8 +205,16 @@ void runner_dopair_density(struct runner *r, int ci, int cj);
 /**
  * @brief Gather: fresh density sums of the particles @p list (indices into space.parts)
  * of task cell @p tc at their current h, over all neighbour cells in canonical order.
+ * @param record 1 (the ghost): also record in r->ngb every j within r->reach[i] of each
+ * i (indexed from tc's first particle), in the order of the sums; 0 otherwise
  */
-void runner_gather_density(struct runner *r, int tc, const int *list, int n);
+void runner_gather_density(struct runner *r, int tc, const int *list, int n, int record);
+/**
+ * @brief Fresh density sums of the particles @p list (first particle of their task cell
+ * @p first) at their current h from their recorded candidates: the same terms, in the
+ * same order, as runner_gather_density, hence the same sums, if every γ h <= reach.
+ */
+void runner_density_from_ngb(struct runner *r, size_t first, const int *list, int n);
 /** @brief Fresh density sums of particle @p pi over every top cell in its (wide) reach. */
 void runner_density_wide(struct runner *r, int pi);
 

@@ -5,6 +5,7 @@
  * wide search for a particle whose search radius outgrew the cells.
  */
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "engine.h"
@@ -205,16 +206,45 @@ void runner_doself_density(struct runner *r, int c) {
   runner_doself_recurse(r, c, &runner_density_leaves);
 }
 
-/** @brief Gather into @p list from one leaf (or recurse), in array order. */
+/** @brief Append a candidate to r->ngb (on no memory: r->ngb_failed, nothing kept). */
+static void runner_ngb_push(struct runner *r, int pi, double r2, double mj, const double dx[3],
+                            const double dv[3]) {
+  if (r->ngb_failed) return;
+  if (r->nngb == r->ngb_cap) {
+    const size_t cap = r->ngb_cap ? 2 * r->ngb_cap : 4096;
+    struct runner_ngb *grown = realloc(r->ngb, cap * sizeof *grown);
+    if (grown == NULL) {
+      r->ngb_failed = 1;
+      return;
+    }
+    r->ngb = grown;
+    r->ngb_cap = cap;
+  }
+  struct runner_ngb *q = &r->ngb[r->nngb++];
+  q->pi = pi;
+  q->r2 = r2;
+  q->mj = mj;
+  for (int a = 0; a < 3; a++) {
+    q->dx[a] = dx[a];
+    q->dv[a] = dv[a];
+  }
+}
+
+/**
+ * @brief Gather into @p list from one leaf (or recurse), in array order; H_max is the
+ * largest search radius (recording: the largest reach) of the list, first the index of
+ * tc's first particle.
+ */
 static void runner_gather_density_rec(struct runner *r, const struct cell *tc, int cb,
-                                      const int *list, int n, double H_max) {
+                                      const int *list, int n, double H_max, size_t first,
+                                      int record) {
   const struct refsph_engine *e = r->e;
   const struct cell *b = &e->s.cells[cb];
   if (b->count == 0) return;
   if (!cell_within(cell_box_dist2(&e->s.geom, tc, b), H_max + tc->dx_max + b->dx_max)) return;
   if (b->split) {
     for (int k = 0; k < b->nprogeny; k++)
-      runner_gather_density_rec(r, tc, b->progeny[k], list, n, H_max);
+      runner_gather_density_rec(r, tc, b->progeny[k], list, n, H_max, first, record);
     return;
   }
   const struct kernel *k = &e->kernel;
@@ -229,7 +259,8 @@ static void runner_gather_density_rec(struct runner *r, const struct cell *tc, i
   for (int l = 0; l < n; l++) {
     struct part *pi = &e->s.parts[list[l]];
     const double H = k->gamma * pi->h, H2 = H * H, Hinv = 1.0 / H;
-    if (!cell_within(cell_point_dist2(g, b, pi->x), H + b->dx_max)) continue;
+    const double R = record ? r->reach[(size_t)list[l] - first] : H, R2 = R * R;
+    if (!cell_within(cell_point_dist2(g, b, pi->x), R + b->dx_max)) continue;
     const double xi[3] = {runner_frame_x(&f, g, 0, pi->x[0]), runner_frame_x(&f, g, 1, pi->x[1]),
                           runner_frame_x(&f, g, 2, pi->x[2])};
     struct part_density acc = pi->density;
@@ -239,24 +270,28 @@ static void runner_gather_density_rec(struct runner *r, const struct cell *tc, i
                             runner_sep(g, 1, xi[1], c->y[j], wrap),
                             runner_sep(g, 2, xi[2], c->z[j], wrap)};
       const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-      if (r2 >= H2) continue;
+      if (r2 >= R2) continue;
       const double dv[3] = {pi->v_pred[0] - c->vx[j], pi->v_pred[1] - c->vy[j],
                             pi->v_pred[2] - c->vz[j]};
+      if (record) runner_ngb_push(r, list[l], r2, c->m[j], dx, dv);
+      if (r2 >= H2) continue;
       iact_nonsym_density(k, sqrt(r2), dx, dv, c->m[j], Hinv, &acc);
     }
     pi->density = acc;
   }
 }
 
-void runner_gather_density(struct runner *r, int tc, const int *list, int n) {
+void runner_gather_density(struct runner *r, int tc, const int *list, int n, int record) {
+  if (n == 0) return;
   const struct refsph_engine *e = r->e;
   const struct kernel *k = &e->kernel;
+  const size_t first = e->s.cells[tc].offset;
   double H_max = 0.0;
   for (int l = 0; l < n; l++) {
     struct part *p = &e->s.parts[list[l]];
     hydro_init_part(p);
     iact_density_self(k, p->m, &p->density);
-    H_max = fmax(H_max, k->gamma * p->h);
+    H_max = fmax(H_max, record ? r->reach[(size_t)list[l] - first] : k->gamma * p->h);
   }
   const struct cell *tcell = &e->s.cells[tc];
   /* Bins: a few active particles of a cell need only the neighbours around them. The
@@ -269,7 +304,31 @@ void runner_gather_density(struct runner *r, int tc, const int *list, int n) {
   }
   const int slot = e->tcell_slot[tc];
   for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
-    runner_gather_density_rec(r, tcell, e->ngb[q], list, n, H_max);
+    runner_gather_density_rec(r, tcell, e->ngb[q], list, n, H_max, first, record);
+}
+
+void runner_density_from_ngb(struct runner *r, size_t first, const int *list, int n) {
+  if (n == 0) return;
+  const struct refsph_engine *e = r->e;
+  const struct kernel *k = &e->kernel;
+  for (int l = 0; l < n; l++) {
+    struct part *p = &e->s.parts[list[l]];
+    const size_t i = (size_t)list[l] - first;
+    const double H = k->gamma * p->h;
+    r->H2[i] = H * H;
+    r->Hinv[i] = 1.0 / H;
+    r->resum[i] = 1;
+    hydro_init_part(p);
+    iact_density_self(k, p->m, &p->density);
+  }
+  for (size_t q = 0; q < r->nngb; q++) {
+    const struct runner_ngb *c = &r->ngb[q];
+    const size_t i = (size_t)c->pi - first;
+    if (!r->resum[i] || c->r2 >= r->H2[i]) continue;
+    iact_nonsym_density(k, sqrt(c->r2), c->dx, c->dv, c->mj, r->Hinv[i],
+                        &e->s.parts[c->pi].density);
+  }
+  for (int l = 0; l < n; l++) r->resum[(size_t)list[l] - first] = 0;
 }
 
 /** @brief Wide search: add the particles of cell @p cb's subtree in reach of @p pi. */

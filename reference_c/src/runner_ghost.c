@@ -72,9 +72,12 @@ void runner_do_ghost(struct runner *r, int tc) {
     r->list[n++] = first + i;
     r->left[i] = hp->h_min;
     r->right[i] = hp->h_max;
+    r->reach[i] = 0.0;
     parts[first + i].h_unconverged = 0;
   }
   int iter = 1;
+  r->nngb = 0;
+  r->ngb_failed = 0;
   while (n > 0) {
     int m = 0, nwide = 0;
     for (int l = 0; l < n; l++) {
@@ -97,8 +100,32 @@ void runner_do_ghost(struct runner *r, int tc) {
     }
     if (m + nwide == 0) break;
     iter++;
-    /* Re-sum at the new h: a batch over the cell's neighbours, or the wide search. */
-    runner_gather_density(r, tc, r->list, m);
+    /* Re-sum at the new h: the first time a batch over the cell's neighbours that also
+     * records each particle's candidates within RUNNER_NGB_REACH of its radius; then,
+     * from those candidates where the radius is still within that reach (the Newton
+     * steps after the first are small), else another batch; or the wide search. */
+    if (iter == 2) {
+      for (int l = 0; l < m; l++)
+        r->reach[r->list[l] - first] = RUNNER_NGB_REACH * k->gamma * parts[r->list[l]].h;
+      runner_gather_density(r, tc, r->list, m, 1);
+      if (r->ngb_failed)
+        for (int l = 0; l < m; l++) r->reach[r->list[l] - first] = 0.0;
+    } else {
+      /* Those within reach to the front of r->list, the others after the wide ones in
+       * r->list_wide (nwide + m <= count), then back behind them. */
+      int nfrom = 0, ngather = 0;
+      int *again = r->list_wide + nwide;
+      for (int l = 0; l < m; l++) {
+        const int pi = r->list[l];
+        if (k->gamma * parts[pi].h <= r->reach[pi - first])
+          r->list[nfrom++] = pi;
+        else
+          again[ngather++] = pi;
+      }
+      runner_density_from_ngb(r, (size_t)first, r->list, nfrom);
+      runner_gather_density(r, tc, again, ngather, 0);
+      for (int l = 0; l < ngather; l++) r->list[nfrom + l] = again[l];
+    }
     for (int w = 0; w < nwide; w++) {
       runner_density_wide(r, r->list_wide[w]);
       r->list[m + w] = r->list_wide[w];
