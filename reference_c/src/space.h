@@ -24,7 +24,9 @@
 struct threadpool;
 struct error;
 
-/** Margin of the top-level cell size over the largest search radius. */
+/** Margin of the top-level cell size over the largest search radius: twice what the
+ * search needs, so that pair tasks are not ~1 µs (17 particles a cell at 1.1 in a 3D
+ * lattice) and each particle is cached by fewer of them. */
 #define SPACE_STRETCH 2.2
 /** A split cell with more than this many times max_parts_per_cell particles passes its
  * tasks to its children (400 → task cells of at most 1000 particles). */
