@@ -169,7 +169,14 @@ class Worker:
         self.proc = subprocess.Popen(
             [sys.executable, __file__, "--worker", str(root), case, str(threads), mode,
              integrator], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
-        self.hello = self._reply()
+        self._hello = None
+
+    @property
+    def hello(self) -> dict:
+        """The worker's first line (after its engine's initialise); workers start together."""
+        if self._hello is None:
+            self._hello = self._reply()
+        return self._hello
 
     def _reply(self) -> dict:
         line = self.proc.stdout.readline()
@@ -262,6 +269,7 @@ def compare_steps(base, new, case, mode, threads, steps) -> dict:
     """Baseline and new engine on one configuration, steps interleaved."""
     wb = Worker("baseline", base[0], base[1], case, threads, mode)
     wn = Worker("new", REPO, new, case, threads, mode)
+    # The initial states must be the same (and both engines initialised) before stepping.
     if wb.hello["hash"] != wn.hello["hash"]:
         raise RuntimeError(f"{case}: the two commits built different initial states")
     walls = {"baseline": [], "new": []}
@@ -291,6 +299,8 @@ def whole_run(base, new, case, threads) -> list[dict]:
     runs = [Worker("baseline global", base[0], base[1], case, threads, "symmetric"),
             Worker("new global", REPO, new, case, threads, "symmetric"),
             Worker("new bins", REPO, new, case, threads, "symmetric", "bins")]
+    if len({w.hello["hash"] for w in runs}) != 1:
+        raise RuntimeError(f"{case}: the two commits built different initial states")
     acc = {w.label: {"wall": 0.0, "steps": 0, "updates": 0, "walls": []} for w in runs}
     todo = list(runs)
     while todo:
