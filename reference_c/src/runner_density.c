@@ -264,13 +264,16 @@ static void runner_gather_density_rec(struct runner *r, const struct cell *tc, i
     const double xi[3] = {runner_frame_x(&f, g, 0, pi->x[0]), runner_frame_x(&f, g, 1, pi->x[1]),
                           runner_frame_x(&f, g, 2, pi->x[2])};
     struct part_density acc = pi->density;
-    for (int j = 0; j < c->n; j++) {
+    /* The entries within R (c->H2 is 0 here: the test is r² < R²), then the terms. */
+    const int ncand = runner_candidates(g, c, 0, c->n, xi[0], xi[1], xi[2], R2, wrap, r->r2,
+                                        r->cand);
+    for (int q = 0; q < ncand; q++) {
+      const int j = r->cand[q];
       if (c->idx[j] == list[l]) continue;
       const double dx[3] = {runner_sep(g, 0, xi[0], c->x[j], wrap),
                             runner_sep(g, 1, xi[1], c->y[j], wrap),
                             runner_sep(g, 2, xi[2], c->z[j], wrap)};
-      const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-      if (r2 >= R2) continue;
+      const double r2 = r->r2[j];
       const double dv[3] = {pi->v_pred[0] - c->vx[j], pi->v_pred[1] - c->vy[j],
                             pi->v_pred[2] - c->vz[j]};
       if (record) runner_ngb_push(r, list[l], r2, c->m[j], dx, dv);

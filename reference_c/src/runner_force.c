@@ -238,13 +238,15 @@ static void runner_gather_force_rec(struct runner *r, const struct cell *tc,
     const double xi[3] = {runner_frame_x(&f, g, 0, pi->x[0]), runner_frame_x(&f, g, 1, pi->x[1]),
                           runner_frame_x(&f, g, 2, pi->x[2])};
     struct force_acc acc = r->facc[l];
-    for (int j = 0; j < c->n; j++) {
-      if (c->idx[j] == pi_index) continue;
+    const int ncand = runner_candidates(g, c, 0, c->n, xi[0], xi[1], xi[2], H2i, wrap, r->r2,
+                                        r->cand);
+    for (int q = 0; q < ncand; q++) {
+      const int j = r->cand[q];
+      const double r2 = r->r2[j];
+      if (c->idx[j] == pi_index || r2 == 0.0) continue;
       const double dx[3] = {runner_sep(g, 0, xi[0], c->x[j], wrap),
                             runner_sep(g, 1, xi[1], c->y[j], wrap),
                             runner_sep(g, 2, xi[2], c->z[j], wrap)};
-      const double r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-      if (r2 == 0.0 || (r2 >= H2i && r2 >= c->H2[j])) continue;
       const double dv[3] = {pi->v_pred[0] - c->vx[j], pi->v_pred[1] - c->vy[j],
                             pi->v_pred[2] - c->vz[j]};
       iact_nonsym_force(k, r2, dx, dv, fi, &c->fin[j], &acc);
