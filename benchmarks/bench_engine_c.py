@@ -381,13 +381,15 @@ def baseline_main(args) -> int:
                   f"{r['new_s'] / sym['new_s']:.2f} |")
     if wholes:
         print("\n| case | threads | run | steps | particle updates | wall s | µs / update | "
-              "wall / baseline's |")
-        print("|---|---|---|---|---|---|---|---|")
+              "wall / baseline's | ms/step, steps 2–6 | ms/step, all |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         b = {r["case"]: r["wall_s"] for r in wholes if r["run"] == "baseline global"}
         for r in wholes:
+            first = r["walls"][1:6]
             print(f"| {r['case']} | {r['threads']} | {r['run']} | {r['steps']} | "
                   f"{r['updates']:,} | {r['wall_s']:.1f} | {r['us_per_update']:.3f} | "
-                  f"{r['wall_s'] / b[r['case']]:.3f} |")
+                  f"{r['wall_s'] / b[r['case']]:.3f} | {1e3 * sum(first) / len(first):.0f} | "
+                  f"{1e3 * r['wall_s'] / r['steps']:.0f} |")
     if args.json:
         Path(args.json).write_text(json.dumps({"steps": rows, "whole": wholes}, indent=1))
     return 0
