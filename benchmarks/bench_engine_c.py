@@ -168,7 +168,7 @@ class Worker:
         self.label = label
         self.proc = subprocess.Popen(
             [sys.executable, __file__, "--worker", str(root), case, str(threads), mode,
-             integrator], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+             integrator, SIZE], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
         self._hello = None
 
     @property
@@ -197,7 +197,12 @@ class Worker:
         self.proc.wait()
 
 
-def worker_main(root: str, case: str, threads: int, mode: str, integrator: str) -> int:
+#: Case size of the --baseline runs (``full``; ``--size ci`` for a quick smoke run).
+SIZE = "full"
+
+
+def worker_main(root: str, case: str, threads: int, mode: str, integrator: str,
+                size: str = "full") -> int:
     """The worker loop (``--worker``): commands on stdin, one JSON line per reply.
 
     Commands: ``step`` (one step: CFL step, or the next tick with bins; the last one
@@ -223,7 +228,7 @@ def worker_main(root: str, case: str, threads: int, mode: str, integrator: str) 
     jax.config.update("jax_enable_x64", True)
     from jaxsph.cases import build_ics
 
-    state, params, info = build_ics(case, size="full")
+    state, params, info = build_ics(case, size=size)
     if hasattr(params, "integrator"):
         params = dataclasses.replace(params, integrator=integrator)
     elif integrator != "global":
@@ -235,7 +240,7 @@ def worker_main(root: str, case: str, threads: int, mode: str, integrator: str) 
     t_end = float(info.t_end)
     bins = integrator == "bins"
     if bins:
-        from jaxsph import timeline
+        from jaxsph.oracle import timeline
 
         eng.set_timeline(0.0, t_end, 0)
         n_out = int(timeline.output_tick(t_end, 0.0, t_end))
@@ -417,12 +422,15 @@ def main(argv=None) -> int:
     ap.add_argument("--whole-threads", type=int, default=1)
     ap.add_argument("--json", help="with --baseline: write every measurement to this file")
     ap.add_argument("--one", help=argparse.SUPPRESS)
-    ap.add_argument("--worker", nargs=5, help=argparse.SUPPRESS)
+    ap.add_argument("--size", default="full", help="with --baseline: case size (full, ci)")
+    ap.add_argument("--worker", nargs=6, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
-        root, case, threads, mode, integrator = args.worker
-        return worker_main(root, case, int(threads), mode, integrator)
+        root, case, threads, mode, integrator, size = args.worker
+        return worker_main(root, case, int(threads), mode, integrator, size)
     if args.baseline:
+        global SIZE
+        SIZE = args.size
         return baseline_main(args)
     if args.interleave:
         for case in args.cases:
