@@ -77,6 +77,22 @@ void runner_active_box(const struct refsph_engine *e, const struct cell *other,
   *reach = e->kernel.gamma * other->h_max;
 }
 
+void runner_frame_of(const struct refsph_engine *e, const struct cell *a, const struct cell *b,
+                     struct runner_frame *f) {
+  const struct cell_geom *g = &e->s.geom;
+  f->ok = 1;
+  for (int k = 0; k < 3; k++) {
+    f->ref[k] = a->loc[k] + 0.5 * a->width[k];
+    if (k >= g->dim) continue;
+    const double cb = b->loc[k] + 0.5 * b->width[k];
+    const double ext_a = 0.5 * a->width[k] + a->dx_max;
+    const double ext_b = fabs(cell_wrap(cb - f->ref[k], g->box[k], g->half[k])) +
+                         0.5 * b->width[k] + b->dx_max;
+    /* A relative margin keeps rounding on the safe side (as cell_within does). */
+    if ((ext_a + ext_b) * (1.0 + 1e-10) >= g->half[k]) f->ok = 0;
+  }
+}
+
 /** @brief Free a cache's arrays. */
 static void runner_cache_clean(struct cache *c) {
   free(c->idx);
@@ -136,14 +152,28 @@ int runner_reserve(struct runner *r, int cap) {
   free(r->right);
   free(r->fin);
   free(r->facc);
+  free(r->r2);
+  free(r->cand);
+  free(r->reach);
+  free(r->H2);
+  free(r->Hinv);
+  free(r->resum);
   r->scratch_cap = 0;
+  r->reach = malloc(n * sizeof *r->reach);
+  r->H2 = malloc(n * sizeof *r->H2);
+  r->Hinv = malloc(n * sizeof *r->Hinv);
+  r->resum = calloc(n, sizeof *r->resum);
+  r->r2 = malloc(n * sizeof *r->r2);
+  r->cand = malloc(n * sizeof *r->cand);
   r->list = malloc(n * sizeof *r->list);
   r->list_wide = malloc(n * sizeof *r->list_wide);
   r->left = malloc(n * sizeof *r->left);
   r->right = malloc(n * sizeof *r->right);
   r->fin = malloc(n * sizeof *r->fin);
   r->facc = malloc(n * sizeof *r->facc);
-  if (!r->list || !r->list_wide || !r->left || !r->right || !r->fin || !r->facc) goto fail;
+  if (!r->list || !r->list_wide || !r->left || !r->right || !r->fin || !r->facc || !r->r2 ||
+      !r->cand || !r->reach || !r->H2 || !r->Hinv || !r->resum)
+    goto fail;
   if (runner_cache_init(&r->ci, cap) != REFSPH_OK) goto fail;
   if (runner_cache_init(&r->cj, cap) != REFSPH_OK) goto fail;
   r->scratch_cap = cap;
@@ -164,6 +194,17 @@ void runner_clean(struct runner *r) {
   free(r->right);
   free(r->fin);
   free(r->facc);
+  free(r->r2);
+  free(r->cand);
+  free(r->reach);
+  free(r->H2);
+  free(r->Hinv);
+  free(r->resum);
+  free(r->ngb);
+  r->r2 = r->reach = r->H2 = r->Hinv = NULL;
+  r->cand = r->resum = NULL;
+  r->ngb = NULL;
+  r->nngb = r->ngb_cap = 0;
   r->list = r->list_wide = NULL;
   r->left = r->right = NULL;
   r->fin = NULL;
@@ -198,7 +239,7 @@ void runner_run_task(void *ctx, int runner, struct task *t) {
         for (int i = 0; i < c->count; i++)
           if (engine_part_active(e, &e->s.parts[c->offset + (size_t)i]))
             r->list[n++] = (int)c->offset + i;
-        runner_gather_density(r, t->ci, r->list, n);
+        runner_gather_density(r, t->ci, r->list, n, 0);
       } else if (t->subtype == task_subtype_limiter) {
         runner_do_limiter(r, t->ci);
       } else {

@@ -12,6 +12,7 @@
 
 #include <stddef.h>
 
+#include "cell.h"
 #include "iact.h"
 #include "part.h"
 
@@ -39,6 +40,23 @@ struct cache {
   struct force_acc *facc;     /*!< force accumulators */
 };
 
+/**
+ * A neighbour candidate recorded by the ghost's first re-summation (a gather at trial
+ * radius H_i that keeps every j within RUNNER_NGB_REACH H_i), with what the density
+ * term of the pair needs: later trial radii within that reach are re-summed from these
+ * (runner_density_from_ngb) instead of by another gather over the neighbour cells.
+ */
+struct runner_ngb {
+  int pi;       /*!< the particle (index into space.parts) */
+  double r2;    /*!< |x_i − x_j|² */
+  double mj;    /*!< m_j */
+  double dx[3]; /*!< x_i − x_j */
+  double dv[3]; /*!< v_i − v_j */
+};
+
+/** Recorded reach of the ghost's first re-summation, over the trial search radius. */
+#define RUNNER_NGB_REACH 1.1
+
 /** One runner (thread of the task graph). Touched only by its own thread in a run. */
 struct runner {
   struct refsph_engine *e; /*!< the engine */
@@ -51,9 +69,83 @@ struct runner {
   double *right;       /*!< ghost: upper bracket per particle of the cell */
   struct force_in *fin;   /*!< gather force: inputs of the cell's particles */
   struct force_acc *facc; /*!< gather force: accumulators of the cell's particles */
+  double *reach;       /*!< ghost: radius of each particle's recorded candidates (0: none) */
+  double *H2, *Hinv;   /*!< ghost: H², 1/H of each particle re-summed from its candidates */
+  int *resum;          /*!< ghost: 1 for the particles re-summed from their candidates */
+  struct runner_ngb *ngb; /*!< ghost: recorded candidates, in gather order */
+  size_t nngb, ngb_cap;   /*!< entries in use, allocated */
+  int ngb_failed;      /*!< 1 if the candidates did not fit in memory (gather again) */
+  double *r2;          /*!< pair loops: squared distances of one particle to a cache */
+  int *cand;           /*!< pair loops: the cache entries within reach of it */
   int scratch_cap;     /*!< capacity of the arrays above */
   int h_iterations;    /*!< most re-summations of an h solve in this run */
 };
+
+/**
+ * A frame for a pair loop: a reference point R such that every cached particle, moved
+ * to its periodic image nearest R (runner_frame_x), is within a quarter box of it on
+ * every axis; then x_i − x_j of two such images *is* the minimum image, and the inner
+ * loops subtract positions without wrapping each separation. A particle that needs no
+ * move keeps its bits, so those separations are the ones cell_wrap would give.
+ */
+struct runner_frame {
+  int ok;        /*!< 1: images in the frame; 0: the cells span too much of the box
+                      (tiny boxes), the loops wrap every separation instead */
+  double ref[3]; /*!< R (the first cell's centre) */
+};
+
+/**
+ * @brief The frame of the particles of boxes @p a and @p b (may be the same), each
+ * grown by its dx_max: R = a's centre, ok if both boxes' extents about R add up to
+ * less than half the box on every active axis.
+ */
+void runner_frame_of(const struct refsph_engine *e, const struct cell *a, const struct cell *b,
+                     struct runner_frame *f);
+
+/** @brief Coordinate @p x on axis @p k as its image nearest the frame's R (x if !ok). */
+static inline double runner_frame_x(const struct runner_frame *f, const struct cell_geom *g,
+                                    int k, double x) {
+  if (!f->ok || k >= g->dim) return x;
+  const double d = x - f->ref[k];
+  return d > g->half[k] ? x - g->box[k] : d < -g->half[k] ? x + g->box[k] : x;
+}
+
+/**
+ * @brief A separation x_i − x_j on axis @p k: plain in a frame, else wrapped
+ * (@p wrap = !frame.ok; a loop-invariant flag, so the compiler unswitches the loops).
+ */
+static inline double runner_sep(const struct cell_geom *g, int k, double xi, double xj,
+                                int wrap) {
+  const double d = xi - xj;
+  return wrap ? cell_wrap(d, g->box[k], g->half[k]) : d;
+}
+
+/**
+ * @brief The entries of cache @p c in [@p from, @p to) within reach of a particle at
+ * (@p xi, @p yi, @p zi) with squared search radius @p H2i: r² < H_i² or r² < H_j²
+ * (the symmetric loops' test). The squared distances go to @p r2 (indexed by entry,
+ * a loop without branches that the compiler vectorises), the entries within reach,
+ * in order, to @p cand.
+ * @return the number of entries in @p cand
+ */
+static inline int runner_candidates(const struct cell_geom *g, const struct cache *c,
+                                    int from, int to, double xi, double yi, double zi,
+                                    double H2i, int wrap, double *restrict r2,
+                                    int *restrict cand) {
+  const double *restrict x = c->x, *restrict y = c->y, *restrict z = c->z;
+  const double *restrict H2 = c->H2;
+  for (int j = from; j < to; j++) {
+    const double dx = runner_sep(g, 0, xi, x[j], wrap), dy = runner_sep(g, 1, yi, y[j], wrap),
+                 dz = runner_sep(g, 2, zi, z[j], wrap);
+    r2[j] = dx * dx + dy * dy + dz * dz;
+  }
+  int n = 0;
+  for (int j = from; j < to; j++) {
+    cand[n] = j;
+    n += (r2[j] < H2i) | (r2[j] < H2[j]);
+  }
+  return n;
+}
 
 /** @brief Size the runner's scratch for cells of up to @p cap particles. @return 0 or ENOMEM */
 int runner_reserve(struct runner *r, int cap);
@@ -113,8 +205,16 @@ void runner_dopair_density(struct runner *r, int ci, int cj);
 /**
  * @brief Gather: fresh density sums of the particles @p list (indices into space.parts)
  * of task cell @p tc at their current h, over all neighbour cells in canonical order.
+ * @param record 1 (the ghost): also record in r->ngb every j within r->reach[i] of each
+ * i (indexed from tc's first particle), in the order of the sums; 0 otherwise
  */
-void runner_gather_density(struct runner *r, int tc, const int *list, int n);
+void runner_gather_density(struct runner *r, int tc, const int *list, int n, int record);
+/**
+ * @brief Fresh density sums of the particles @p list (first particle of their task cell
+ * @p first) at their current h from their recorded candidates: the same terms, in the
+ * same order, as runner_gather_density, hence the same sums, if every γ h <= reach.
+ */
+void runner_density_from_ngb(struct runner *r, size_t first, const int *list, int n);
 /** @brief Fresh density sums of particle @p pi over every top cell in its (wide) reach. */
 void runner_density_wide(struct runner *r, int pi);
 

@@ -24,8 +24,10 @@
 struct threadpool;
 struct error;
 
-/** Margin of the top-level cell size over the largest search radius. */
-#define SPACE_STRETCH 1.1
+/** Margin of the top-level cell size over the largest search radius: twice what the
+ * search needs, so that pair tasks are not ~1 µs (17 particles a cell at 1.1 in a 3D
+ * lattice) and each particle is cached by fewer of them. */
+#define SPACE_STRETCH 2.2
 /** A split cell with more than this many times max_parts_per_cell particles passes its
  * tasks to its children (400 → task cells of at most 1000 particles). */
 #define SPACE_TASK_SPLIT_FACTOR 2.5
