@@ -189,8 +189,8 @@ def test_free_run_to_end_sedov_1d():
 #: (name, file, original text, mutated text, expected phase, expected fields)
 MUTATIONS = [
     ("viscosity_sign", "src/iact.h",
-     "const double visc = 0.5 * Pi * (fij * Wi + fji * Wj) / r;",
-     "const double visc = -0.5 * Pi * (fij * Wi + fji * Wj) / r;",
+     "const double visc = 0.5 * Pi * (fij * Wi + fji * Wj) * rinv;",
+     "const double visc = -0.5 * Pi * (fij * Wi + fji * Wj) * rinv;",
      "force", {"a_hydro", "u_dt"}),
     ("missing_self_contribution", "src/iact.h",
      "  di->rho += mi * w0;\n",
