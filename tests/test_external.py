@@ -148,7 +148,7 @@ def test_free_run_without_viscosity_fails(capsys):
                  f"{WRONG} --bug no-viscosity --ics {{ics}} --t-end {{t_end}} --out {{out}}"])
     text = capsys.readouterr().out
     assert code == 1, text
-    assert "FAILED: field" in text
+    assert "FAILED: the end state differs from the oracle's run" in text
 
 
 # ----------------------------------------------------------------------------- bad input

@@ -143,12 +143,15 @@ class ExternalReport:
                 " and passes every gate" if self.gates else "")
         first = self.first_failure
         out = []
-        if first is not None:
-            what = "relative L1 distance" if first.particle_id < 0 else "relative difference"
-            out.append(f"FAILED: field {first.field} ({first.phase}) differs first"
-                       + (f", particle {first.particle_id}: engine {first.engine:.9g}, oracle "
-                          f"{first.oracle:.9g}," if first.particle_id >= 0 else ":")
-                       + f" {what} {first.value:.3e} > {first.tolerance:.3e}")
+        if first is not None and self.kind == "free":
+            out.append(f"FAILED: the end state differs from the oracle's run; field "
+                       f"{first.field} first: relative L1 distance {first.value:.3e} > "
+                       f"{first.tolerance:.3e}")
+        elif first is not None:
+            out.append(f"FAILED: field {first.field} ({first.phase}) differs first, particle "
+                       f"{first.particle_id}: engine {first.engine:.9g}, oracle "
+                       f"{first.oracle:.9g}, relative difference {first.value:.3e} > "
+                       f"{first.tolerance:.3e}")
         loops = self.loop_failures
         if loops:
             r = loops[0]
@@ -156,7 +159,7 @@ class ExternalReport:
                        f"recomputed by the oracle at the engine's own state is {r.oracle:.9g}, "
                        f"the engine has {r.engine:.9g} (relative {r.value:.3e} > "
                        f"{r.tolerance:.3e})")
-        elif first is not None and any(r.check != "one_step" for r in self.rows):
+        elif first is not None and any(r.check not in ("one_step", "free") for r in self.rows):
             out.append("  the density and force loops agree at the engine's own state: look at "
                        "the h solve, the drift, the kicks or the time step")
         bad = [g.name for g in self.gates if not g.passed]
