@@ -7,7 +7,9 @@ overflow repair, runs to a time). ``engine_c`` drives the C task engine;
 ``validate`` and ``crosscheck`` compare them with each other and with the exact
 Sod and Sedov solutions of ``analytic``; ``gradients`` differentiates whole runs.
 
-Importing the package enables JAX's 64-bit mode: the oracle is float64 only.
+Importing the package enables JAX's 64-bit mode (the oracle is float64 only) and
+jaxsph's persistent compilation cache (``JAXSPH_JIT_CACHE=0`` turns it off;
+`jaxsph.compilation.enable_persistent_cache`).
 """
 
 import importlib
@@ -15,6 +17,10 @@ import importlib
 import jax
 
 jax.config.update("jax_enable_x64", True)
+
+from jaxsph.compilation import enable_persistent_cache  # noqa: E402
+
+enable_persistent_cache()
 
 __version__ = "0.1.0"
 

@@ -91,20 +91,23 @@ def start_bins(state: State, params: Params, t_end: float,
                                 f"time after the start {checks.fmt(t0)} (it fixes the time "
                                 "line)", field="t_end")
     check_input(state, params, values=True)
-    state = state.replace(error=jnp.zeros_like(state.error),
-                          time_begin=jnp.asarray(t0, jnp.float64),
-                          time_end=jnp.asarray(t_end, jnp.float64))
+    state = state.replace(error=np.int32(0), time_begin=np.float64(t0),
+                          time_end=np.float64(t_end))
     new, _diag, grid = drive(lambda g: start_up_jit(state, params, g)[:2], state, params, grid)
     return new, grid
 
 
 @sized_jit(static_argnames=("grid", "chunk_steps", "record"))
-def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=()):
+def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=(),
+                    finish=False):
     """Up to ``min(chunk_steps, max_steps)`` steps with bins while the next tick <= n_out.
 
     As `_run_chunk`: stops before the first step whose error bits are set. Records
     per step ``t``, ``step_dt``, the ticks and the active and woken counts (the step
-    log), and the ``record`` fields.
+    log), and the ``record`` fields. With ``finish`` (a bool array), a
+    chunk that ends at the last step before n_out (no error, fewer than
+    ``max_steps`` steps) also drifts every particle to n_out (`bins.drift_to`, the
+    output drift of `_run_bins`).
     """
     def cond(carry):
         st, dg, k, _ = carry
@@ -124,7 +127,52 @@ def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=(
                            "wakeups": jnp.int32})
     init = (state, StepDiag.zero(state.x.shape[0], grid.n_levels), jnp.asarray(0, jnp.int32),
             rec)
-    return jax.lax.while_loop(cond, body, init)
+    st, dg, k, rec = jax.lax.while_loop(cond, body, init)
+    done = (finish & (dg.error == 0) & (k < max_steps) &
+            (timeline.next_tick(st.tick, st.time_bin) > n_out) &
+            (st.tick < n_out))
+    st = jax.lax.cond(done, lambda s: bins.drift_to(s, params, n_out), lambda s: s, st)
+    return st, dg, k, rec
+
+
+def _next_tick(state: State) -> int:
+    """Host `timeline.next_tick` of the state (numpy: no program to compile)."""
+    b = np.asarray(_host(state.time_bin), np.int64)
+    n = int(_host(state.tick))
+    d = np.maximum(np.where(b > 0, np.left_shift(np.int64(1), np.maximum(b, 0) + 1), 0), 1)
+    return int(np.min(d * (n // d) + d))
+
+
+def _last_step_tick(state: State) -> int:
+    """Host `timeline.last_step_tick`."""
+    b = np.asarray(_host(state.time_bin), np.int64)
+    n = int(_host(state.tick))
+    d = np.maximum(np.where(b > 0, np.left_shift(np.int64(1), np.maximum(b, 0) + 1), 0), 1)
+    return int(np.max(d * (n // d)))
+
+
+def _max_active_bin(n: int) -> int:
+    """Host `timeline.max_active_bin` of one tick."""
+    n = int(n)
+    return timeline.MAX_BIN if n == 0 else (n & -n).bit_length() - 2
+
+
+def _tau(state: State) -> float:
+    """Host `bins.tau_of`."""
+    tb, te = float(_host(state.time_begin)), float(_host(state.time_end))
+    return (te - tb) / float(timeline.MAX_TICKS)
+
+
+def _output_tick(t_out: float, state: State) -> int:
+    """Host `timeline.output_tick`: ``trunc((t_out - time_begin) / tau)``."""
+    tb = np.float64(_host(state.time_begin))
+    return int(np.trunc((np.float64(t_out) - tb) / np.float64(_tau(state))))
+
+
+def _histogram(state: State) -> np.ndarray:
+    """Host `bins.bin_histogram`."""
+    b = np.asarray(_host(state.time_bin))
+    return np.bincount(b, minlength=timeline.MAX_BIN + 1).astype(np.int32)
 
 
 def _log_rows(rec: dict, k: int, first: int, prev_step_tick: int, tau: float) -> list:
@@ -135,8 +183,8 @@ def _log_rows(rec: dict, k: int, first: int, prev_step_tick: int, tau: float) ->
     """
     r = {f: np.asarray(rec[f])[:k] for f in ("t", "tick", "updates", "wakeups")}
     prev = np.concatenate([[prev_step_tick], r["tick"][:-1]]).astype(np.int64)
-    lo = np.asarray(_host(timeline.max_active_bin(r["tick"] - prev)))
-    hi = np.asarray(_host(timeline.max_active_bin(r["tick"])))
+    lo = [_max_active_bin(d) for d in r["tick"] - prev]
+    hi = [_max_active_bin(n) for n in r["tick"]]
     dts = (r["tick"] - prev).astype(np.float64) * tau
     return [StepLogRow(first + j, float(r["t"][j]), float(dts[j]), int(lo[j]), int(hi[j]),
                        int(r["updates"][j]), int(r["wakeups"][j])) for j in range(k)]
@@ -160,22 +208,23 @@ def _run_bins(state: State, params: Params, t_end: float, *, max_steps, callback
     if t_end > te:
         raise checks.InputError(f"t_end is {checks.fmt(t_end)}, beyond the end of the state's "
                                 f"time line ({checks.fmt(te)})", field="t_end")
-    n_out = timeline.output_tick(jnp.float64(t_end), state.time_begin, state.time_end)
-    if int(_host(n_out)) < int(_host(state.tick)):
+    n_out = _output_tick(t_end, state)
+    if n_out < int(_host(state.tick)):
         raise checks.InputError(f"t_end is {checks.fmt(t_end)}, before the state's time "
                                 f"{checks.fmt(float(_host(state.t)))}", field="t_end")
     limit = np.iinfo(np.int32).max if max_steps is None else int(max_steps)
     steps, redos, tries, log = 0, 0, 0, []
     stopped = False
-    prev_step_tick = int(_host(timeline.last_step_tick(state.tick, state.time_bin)))
-    tau = float(_host(bins.tau_of(state)))
-    while steps < limit and int(_host(timeline.next_tick(state.tick, state.time_bin))) <= \
-            int(_host(n_out)):
+    prev_step_tick = _last_step_tick(state)
+    tau = _tau(state)
+    # Without a callback the last chunk also takes the output drift (one program).
+    finish = np.bool_(callback is None)
+    while steps < limit and _next_tick(state) <= n_out:
         if grid is None:
             grid = allocate(state, params)
-        new, diag, k, rec = _run_bins_chunk(state, params, n_out,
-                                            jnp.asarray(limit - steps, jnp.int32), grid,
-                                            int(chunk_steps), record)
+        new, diag, k, rec = _run_bins_chunk(state, params, np.int64(n_out),
+                                            np.int32(limit - steps), grid,
+                                            int(chunk_steps), record, finish)
         k = int(k)
         err = int(_host(diag.error))
         if err:
@@ -196,12 +245,11 @@ def _run_bins(state: State, params: Params, t_end: float, *, max_steps, callback
         if callback is not None and k:
             records = {f: np.asarray(a)[:k] for f, a in rec.items()} if record else None
             info = RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
-                           records=records, log=log,
-                           bin_histogram=np.asarray(bins.bin_histogram(state.time_bin)))
+                           records=records, log=log, bin_histogram=_histogram(state))
             if callback(state, info) is False:
                 stopped = True
                 break
-    if not stopped and steps < limit and int(_host(state.tick)) < int(_host(n_out)):
-        state = drift_to_jit(state, params, n_out)
+    if not stopped and steps < limit and int(_host(state.tick)) < n_out:
+        state = drift_to_jit(state, params, np.int64(n_out))
     return state, RunInfo(steps=steps, t=float(_host(state.t)), grid=grid, redos=redos,
-                          log=log, bin_histogram=np.asarray(bins.bin_histogram(state.time_bin)))
+                          log=log, bin_histogram=_histogram(state))

@@ -17,12 +17,11 @@ import dataclasses
 import math
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxsph.compilation import sized_jit
 from jaxsph.oracle import kernels
-from jaxsph.oracle.cells import build, cell_side, row_candidates
+from jaxsph.oracle.cells import SEARCH_SLACK, build, cell_side, row_candidates, stencil_offsets
 from jaxsph.oracle.grid import (
     CHUNK_PAIRS,
     GRID_MARGIN,
@@ -270,9 +269,7 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
     levels = [Level(ncell=shape, rows=rows_of(c), home_capacity=bucket(math.ceil(f * hm)),
                     cum_capacity=bucket(math.ceil(f * cm)), max_neighbours=4)
               for shape, c, hm, cm in zip(shapes, counts, homes, cums, strict=True)]
-    probe = CellGrid(levels=tuple(levels), search_margin=search_margin, chunk_pairs=chunk_pairs)
-    nb = _build_jit(jnp.asarray(x), jnp.asarray(s), jnp.asarray(box), probe, dim)
-    max_count = np.asarray(nb.max_count)
+    max_count = neighbour_counts(x, s, box, dim, [lv.ncell for lv in levels])
     levels = [dataclasses.replace(lv, max_neighbours=bucket(math.ceil(f * int(k))))
               for lv, k in zip(levels, max_count, strict=True)]
     if previous is not None and [lv.ncell for lv in previous.levels] == list(shapes):
@@ -286,6 +283,108 @@ def allocate(x, h, box, dim: int, kernel: str, *, search_margin: float = SEARCH_
                     max_levels=int(max_levels), level_pairs=int(level_pairs),
                     row_chunk_pairs=(previous.row_chunk_pairs if previous is not None
                                      else ROW_CHUNK_PAIRS))
+
+
+#: Candidate pairs per block of `neighbour_counts` (bounds its memory).
+COUNT_BLOCK_PAIRS = 1 << 21
+
+
+def neighbour_counts(x, s, box, dim: int, shapes) -> np.ndarray:
+    """Host: the largest row length `cells.build` finds on each level (numpy, no program).
+
+    The same search as the build's (levels, cumulative and own cells, stencils,
+    periodic shifts, per-pair minimum image on axes of fewer than 3 cells, the
+    `cells.SEARCH_SLACK` on r²), in the same floating-point operations, counting
+    each row's hits instead of selecting them: ``max_count`` of the build's
+    `cells.Neighbours` on these shapes with room for every particle, without
+    compiling a build for the probe.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Positions in the box.
+    s : ndarray, shape (N,)
+        Search radii.
+    box : ndarray, shape (3,)
+        Box sides.
+    dim : int
+        Number of active axes.
+    shapes : list of tuple of int
+        Cells per axis of each level, finest first.
+
+    Returns
+    -------
+    ndarray of int, shape (L,)
+        Largest neighbour count (self included) of a row of each level (0 if empty).
+    """
+    x = np.asarray(x, np.float64)
+    s = np.asarray(s, np.float64)
+    box = np.asarray(box, np.float64)
+    n_lev = len(shapes)
+    sides = [float(cell_side(shape, box, dim)) for shape in shapes]
+    level = np.zeros(x.shape[0], np.int64)
+    for side in sides[:-1]:
+        level += s > side
+    coords = []
+    for shape in shapes:
+        c = np.zeros((x.shape[0], 3), np.int64)
+        for k in range(3):
+            if k < dim and shape[k] > 1:
+                c[:, k] = np.clip(np.floor(x[:, k] * (shape[k] / box[k])), 0, shape[k] - 1)
+        coords.append((c[:, 0] * shape[1] + c[:, 1]) * shape[2] + c[:, 2])
+
+    def table(members, g):
+        """(cells, occupancy) table of grid g's particle indices (-1: empty slot)."""
+        cid = coords[g][members]
+        order = np.argsort(cid, kind="stable")
+        occ = np.bincount(cid, minlength=int(np.prod(shapes[g])))
+        start = np.concatenate([[0], np.cumsum(occ)[:-1]])
+        slot = np.arange(max(int(occ.max()), 1))
+        idx = np.minimum(start[:, None] + slot, members.size - 1)
+        return np.where(slot < occ[:, None], members[order][idx], -1), occ
+
+    slack = 1.0 + SEARCH_SLACK
+    out = np.zeros(n_lev, np.int64)
+    for lvl in range(n_lev):
+        rows = np.flatnonzero(level == lvl)
+        if rows.size == 0:
+            continue
+        sources = [(lvl, np.flatnonzero(level <= lvl))]
+        sources += [(g, np.flatnonzero(level == g)) for g in range(lvl + 1, n_lev)]
+        image = [k < dim and any(shapes[g][k] < 3 for g, _ in sources) for k in range(3)]
+        tables = [(g, table(m, g)[0]) for g, m in sources if m.size]
+        home, occ = table(rows, lvl)
+        cells = np.flatnonzero(occ)
+        n_cand = sum(stencil_offsets(shapes[g], dim).shape[0] * t.shape[1] for g, t in tables)
+        block = max(1, COUNT_BLOCK_PAIRS // (home.shape[1] * n_cand))
+        for c0 in range(0, cells.size, block):
+            cell = cells[c0:c0 + block]
+            cc = np.stack(np.unravel_index(cell, shapes[lvl]), -1).astype(np.int64)
+            jbs, xjs = [], []
+            for g, tab in tables:
+                ng = np.asarray(shapes[g], np.int64)
+                pc = np.right_shift(cc, g - lvl) if g > lvl else cc
+                nb = pc[:, None, :] + stencil_offsets(shapes[g], dim)[None]
+                wraps = np.floor_divide(nb, ng)
+                ids = ((nb - wraps * ng) @ np.array([ng[1] * ng[2], ng[2], 1]))
+                jb = tab[ids]                                           # (B, S, C)
+                xj = x[jb] + (wraps.astype(np.float64) * box)[:, :, None, :]
+                jbs.append(jb.reshape(cell.size, -1))
+                xjs.append(xj.reshape(cell.size, -1, 3))
+            jb = np.concatenate(jbs, axis=1)
+            xj = np.concatenate(xjs, axis=1)
+            ib = home[cell]                                              # (B, H)
+            d2 = np.zeros((cell.size, ib.shape[1], jb.shape[1]), np.float64)
+            for k in range(dim):
+                d = x[ib, k][:, :, None] - xj[:, None, :, k]
+                if image[k]:
+                    d = d - box[k] * np.round(d / box[k])
+                d2 = d2 + d * d
+            reach = np.maximum(s[ib][:, :, None], s[jb][:, None, :])
+            hit = (d2 < reach * reach * slack) & (jb >= 0)[:, None, :]
+            count = np.where(ib >= 0, hit.sum(axis=2), 0)
+            out[lvl] = max(out[lvl], int(count.max()))
+    return out
 
 
 def _top_side(shapes, box, dim) -> float:

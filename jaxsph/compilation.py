@@ -18,12 +18,23 @@ the test suite:
   allocate memory"). A process that compiles hundreds of step-sized programs
   (``jaxsph validate --all``, a test session, a long run that reallocates)
   frees JAX's caches before it gets there.
+- `enable_persistent_cache`: JAX's persistent compilation cache, on by default
+  (``import jaxsph`` turns it on) in ``$XDG_CACHE_HOME/jaxsph/jit`` (else
+  ``~/.cache/jaxsph/jit``), so a second process that runs the same programs
+  loads them from disk instead of compiling them. ``JAXSPH_JIT_CACHE=0`` turns it
+  off, ``JAXSPH_JIT_CACHE=DIR`` moves it; a cache directory set through JAX
+  itself (``JAX_COMPILATION_CACHE_DIR``, ``jax.config``) is left as it is. On
+  CPU with jax 0.10.2 it works where the host accepts its own executables: on
+  the 2-core AMD EPYC of ``benchmarks/RESULTS.md`` every entry is reloaded; on
+  some AVX-512 Intel hosts jax rejects every CPU entry on reload
+  (jax-ml/jax#38445) and simply compiles again, as without the cache.
 """
 
 from __future__ import annotations
 
 import functools
 import gc
+import os
 
 import jax
 
@@ -43,6 +54,50 @@ FAST_COMPILE = {"xla_backend_optimization_level": 0,
 #: Memory mappings a process may hold before `release_compiled_programs` frees the
 #: compiled programs.
 MAX_MAPPINGS = 20000
+
+
+#: Environment variable: ``0`` (or ``off``, ``no``, ``false``) turns the persistent
+#: compilation cache off, a path moves it.
+CACHE_ENV = "JAXSPH_JIT_CACHE"
+#: Programs that compile in less than this are not written to the persistent cache
+#: (JAX's default is 1 s; a 1D step program at the fast options compiles in ~2 s).
+CACHE_MIN_COMPILE_SECS = 0.3
+
+
+def cache_dir() -> str | None:
+    """Return the directory of jaxsph's persistent compilation cache (None: off).
+
+    ``$JAXSPH_JIT_CACHE`` if it names a path, else ``$XDG_CACHE_HOME/jaxsph/jit``
+    (``~/.cache/jaxsph/jit`` without XDG_CACHE_HOME).
+    """
+    setting = os.environ.get(CACHE_ENV, "").strip()
+    if setting.lower() in ("0", "off", "no", "false"):
+        return None
+    if setting and setting.lower() not in ("1", "on", "yes", "true"):
+        return os.path.expanduser(setting)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "jaxsph", "jit")
+
+
+def enable_persistent_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache in `cache_dir` (``import jaxsph`` does).
+
+    Leaves a cache directory already configured in JAX alone (and returns it).
+    Returns None where the cache is off or its directory cannot be created.
+    """
+    current = jax.config.jax_compilation_cache_dir
+    if current:
+        return current
+    path = cache_dir()
+    if path is None:
+        return None
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return None
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_SECS)
+    return path
 
 
 def sized_jit(fun=None, *, static_argnames=(), n_of=None):

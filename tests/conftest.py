@@ -16,12 +16,16 @@ os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 "
                       "--xla_llvm_disable_expensive_passes=true "
                       "--xla_cpu_use_fusion_emitters=false")
 
+# No persistent compilation cache in a test session (``import jaxsph`` turns one on
+# by default, `jaxsph.compilation.enable_persistent_cache`), in this process and the
+# `jaxsph` processes tests start: a session compiles what it tests, whatever earlier
+# runs left on disk. On some CPUs jax 0.10 rejects every cached CPU executable on
+# reload anyway (jax-ml/jax#38445). Opt in with $JAXSPH_TEST_JIT_CACHE=DIR.
+os.environ["JAXSPH_JIT_CACHE"] = "0"
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
-# No persistent compilation cache: on CPU, jax 0.10 rejects every cached executable on
-# reload (jax-ml/jax#38445), and deserialising one is a known crash site; opt in with
-# $JAXSPH_TEST_JIT_CACHE=DIR.
 _CACHE = os.environ.get("JAXSPH_TEST_JIT_CACHE", "")
 if _CACHE:
     jax.config.update("jax_compilation_cache_dir", _CACHE)
