@@ -258,6 +258,13 @@ def cell_side(ncell, box, dim: int):
     float scalar array
         The bounding side.
     """
+    if not isinstance(box, jax.core.Tracer):     # on the host: numpy, nothing to compile
+        box = np.asarray(box, np.float64)
+        side = np.float64(np.inf)
+        for k in range(dim):
+            if ncell[k] >= 3:
+                side = np.minimum(side, box[k] / ncell[k])
+        return side
     box = jnp.asarray(box)
     side = jnp.asarray(jnp.inf, box.dtype)
     for k in range(dim):

@@ -163,34 +163,43 @@ class State:
             Optional values for derived fields (e.g. ``a_hydro`` for a restart);
             ``v_full`` and ``u_full`` default to ``v`` and ``u``, ``time_bin`` to 0.
         """
-        x = jnp.asarray(x, dtype=jnp.float64)
+        x = _array(x, np.float64)
         n = x.shape[0]
-        zeros = jnp.zeros(n, dtype=jnp.float64)
-        zeros3 = jnp.zeros((n, 3), dtype=jnp.float64)
         fields = dict(
-            id=jnp.asarray(np.arange(n) if id is None else id, dtype=jnp.int64),
+            id=_array(np.arange(n) if id is None else id, np.int64),
             x=x,
-            v=jnp.asarray(v, dtype=jnp.float64),
-            m=jnp.asarray(m, dtype=jnp.float64),
-            h=jnp.asarray(h, dtype=jnp.float64),
-            u=jnp.asarray(u, dtype=jnp.float64),
+            v=_array(v, np.float64),
+            m=_array(m, np.float64),
+            h=_array(h, np.float64),
+            u=_array(u, np.float64),
         )
         defaults = {"v_full": fields["v"], "u_full": fields["u"]}
         for name in DERIVED_FIELDS:
             shape = PARTICLE_FIELDS[name][0]
-            default = defaults.get(name, zeros3 if shape == (3,) else zeros)
-            fields[name] = jnp.asarray(derived.pop(name, default), dtype=field_dtype(name))
+            default = defaults.get(name, np.zeros((n,) + shape, field_dtype(name)))
+            fields[name] = _array(derived.pop(name, default), field_dtype(name))
         if derived:
             raise TypeError(f"unknown field(s): {', '.join(sorted(derived))}")
         return cls(
             **fields,
-            t=jnp.asarray(t, dtype=jnp.float64),
-            dt=jnp.asarray(jnp.inf, dtype=jnp.float64),
-            error=jnp.asarray(0, dtype=jnp.int32),
-            tick=jnp.asarray(0, dtype=jnp.int64),
-            time_begin=jnp.asarray(jnp.nan, dtype=jnp.float64),
-            time_end=jnp.asarray(jnp.nan, dtype=jnp.float64),
+            t=_array(t, np.float64),
+            dt=_array(np.inf, np.float64),
+            error=_array(0, np.int32),
+            tick=_array(0, np.int64),
+            time_begin=_array(np.nan, np.float64),
+            time_end=_array(np.nan, np.float64),
         )
+
+
+def _array(value, dtype):
+    """``jnp.asarray(value, dtype)``; host values (numpy, Python numbers) by ``device_put``.
+
+    The same array, without the small program ``jnp.asarray`` compiles for each
+    new shape and dtype of a host value (and its cast).
+    """
+    if isinstance(value, (np.ndarray, np.generic, int, float)):
+        return jax.device_put(np.asarray(value, dtype=dtype))
+    return jnp.asarray(value, dtype=dtype)
 
 
 _register(State, meta=())

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 #: Largest time bin (SWIFT's ``num_time_bins``).
 MAX_BIN = 56
@@ -33,8 +34,18 @@ def _i64(a):
     return jnp.asarray(a, jnp.int64)
 
 
+def _concrete(*args):
+    """Host float64 values of ``args`` where none is traced (else None): no program to compile."""
+    if any(isinstance(a, jax.core.Tracer) for a in args):
+        return None
+    return [np.float64(np.asarray(a)) for a in args]
+
+
 def time_base(time_begin, time_end):
     """Return tau, the time of one tick."""
+    host = _concrete(time_begin, time_end)
+    if host is not None:
+        return (host[1] - host[0]) / float(MAX_TICKS)
     return (time_end - time_begin) / float(MAX_TICKS)
 
 
@@ -148,7 +159,16 @@ def choose_bins(dt, tau, b_old, min_ngb, n):
 
 
 def output_tick(t_out, time_begin, time_end):
-    """Return the tick of an output time: ``trunc((t_out - time_begin) / tau)``."""
+    """Return the tick of an output time: ``trunc((t_out - time_begin) / tau)``.
+
+    Concrete arguments are evaluated on the host in the same float64 operations
+    (a numpy int64; nothing to compile), traced ones as a jax int64.
+    """
+    host = _concrete(t_out, time_begin, time_end)
+    if host is not None:
+        m = (host[0] - host[1]) / time_base(host[1], host[2])
+        if np.isfinite(m) and abs(m) < 2.0 ** 62:
+            return np.int64(np.trunc(m))
     return jnp.asarray(jnp.trunc((t_out - time_begin) / time_base(time_begin, time_end)),
                        jnp.int64)
 
