@@ -98,16 +98,17 @@ def start_bins(state: State, params: Params, t_end: float,
 
 
 @sized_jit(static_argnames=("grid", "chunk_steps", "record"))
-def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=(),
-                    finish=False):
+def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=()):
     """Up to ``min(chunk_steps, max_steps)`` steps with bins while the next tick <= n_out.
 
     As `_run_chunk`: stops before the first step whose error bits are set. Records
     per step ``t``, ``step_dt``, the ticks and the active and woken counts (the step
-    log), and the ``record`` fields. With ``finish`` (a bool array), a
-    chunk that ends at the last step before n_out (no error, fewer than
-    ``max_steps`` steps) also drifts every particle to n_out (`bins.drift_to`, the
-    output drift of `_run_bins`).
+    log), and the ``record`` fields.
+
+    The output drift stays a program of its own (`drift_to_jit`): taken inside this
+    one (a ``lax.cond`` after the loop), it changed how XLA compiled the steps, and
+    with them the last bits of a ``sedov_1d`` run (2e-9 relative in ``a_hydro`` at
+    its end time; benchmarks/RESULTS.md, issue 18).
     """
     def cond(carry):
         st, dg, k, _ = carry
@@ -127,12 +128,7 @@ def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=(
                            "wakeups": jnp.int32})
     init = (state, StepDiag.zero(state.x.shape[0], grid.n_levels), jnp.asarray(0, jnp.int32),
             rec)
-    st, dg, k, rec = jax.lax.while_loop(cond, body, init)
-    done = (finish & (dg.error == 0) & (k < max_steps) &
-            (timeline.next_tick(st.tick, st.time_bin) > n_out) &
-            (st.tick < n_out))
-    st = jax.lax.cond(done, lambda s: bins.drift_to(s, params, n_out), lambda s: s, st)
-    return st, dg, k, rec
+    return jax.lax.while_loop(cond, body, init)
 
 
 def _next_tick(state: State) -> int:
@@ -217,14 +213,12 @@ def _run_bins(state: State, params: Params, t_end: float, *, max_steps, callback
     stopped = False
     prev_step_tick = _last_step_tick(state)
     tau = _tau(state)
-    # Without a callback the last chunk also takes the output drift (one program).
-    finish = np.bool_(callback is None)
     while steps < limit and _next_tick(state) <= n_out:
         if grid is None:
             grid = allocate(state, params)
         new, diag, k, rec = _run_bins_chunk(state, params, np.int64(n_out),
                                             np.int32(limit - steps), grid,
-                                            int(chunk_steps), record, finish)
+                                            int(chunk_steps), record)
         k = int(k)
         err = int(_host(diag.error))
         if err:

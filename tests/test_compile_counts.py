@@ -1,9 +1,9 @@
-"""What a run compiles (issue 18): one start-up and one chunk program per grid, no probes.
+"""What a run compiles (issue 18): start-up, chunk and output drift per grid, no probes.
 
 `jax.monitoring` reports every XLA compilation by the name of its function; a run
 with time bins from initial conditions to an end time must compile the start-up
-(`bins_driver.start_up_jit`) and the chunk program (`_run_bins_chunk`, which also
-takes the output drift) and nothing else: no probe build for the capacities
+(`bins_driver.start_up_jit`), the chunk program (`_run_bins_chunk`) and the output
+drift (`drift_to_jit`) and nothing else: no probe build for the capacities
 (`capacities.neighbour_counts` counts on the host) and no eager programs on the
 host path. Also: the host count is the build's ``max_count``, and the persistent
 compilation cache is on by default and reused by a second process.
@@ -48,7 +48,7 @@ def _count(fn):
         _compiled = None
 
 
-def test_bins_run_compiles_start_up_and_one_chunk_program():
+def test_bins_run_compiles_start_up_one_chunk_program_and_the_drift():
     # n = 56 is used by no other test: nothing of this shape is cached in the process.
     state, params, info = cases.build_ics("sod_1d", n=56)
 
@@ -57,7 +57,7 @@ def test_bins_run_compiles_start_up_and_one_chunk_program():
         assert run_info.steps > 16        # several chunks, all on one program
         assert int(out.tick) > 0
 
-    assert _count(run) == {"jit(start_up)": 1, "jit(_run_bins_chunk)": 1}
+    assert _count(run) == {"jit(start_up)": 1, "jit(_run_bins_chunk)": 1, "jit(drift_to)": 1}
 
 
 @pytest.mark.parametrize("dim,spread", [(1, 1.0), (2, 6.0), (3, 1.5), (3, 12.0)])
