@@ -20,6 +20,7 @@ import pytest
 from jax._src import monitoring
 
 from jaxsph import capacities, cases, driver
+from jaxsph.bins_driver import _last_step_tick
 from jaxsph.compilation import release_compiled_programs
 from jaxsph.oracle import kernels
 from jaxsph.oracle.grid import CellGrid, Level
@@ -52,12 +53,19 @@ def test_bins_run_compiles_start_up_one_chunk_program_and_the_drift():
     # n = 56 is used by no other test: nothing of this shape is cached in the process.
     state, params, info = cases.build_ics("sod_1d", n=56)
 
-    def run():
-        out, run_info = driver.run(state, params, 0.5 * info.t_end)
-        assert run_info.steps > 16        # several chunks, all on one program
-        assert int(out.tick) > 0
+    drifted = []
 
-    assert _count(run) == {"jit(start_up)": 1, "jit(_run_bins_chunk)": 1, "jit(drift_to)": 1}
+    def run():
+        # A time line to t_end, a run to a time between two steps' ticks: the run ends
+        # with the output drift.
+        started, grid = driver.start_bins(state, params, info.t_end)
+        out, run_info = driver.run(started, params, 0.4321 * info.t_end, grid=grid)
+        assert run_info.steps > 16        # several chunks, all on one program
+        drifted.append(int(out.tick) != _last_step_tick(out))
+
+    counts = _count(run)
+    assert drifted == [True]
+    assert counts == {"jit(start_up)": 1, "jit(_run_bins_chunk)": 1, "jit(drift_to)": 1}
 
 
 @pytest.mark.parametrize("dim,spread", [(1, 1.0), (2, 6.0), (3, 1.5), (3, 12.0)])
