@@ -3,7 +3,9 @@
 `jaxsph.driver.run` hands a run with ``integrator = bins`` to `_run_bins`: lay the
 time line and run the start-up (`start_bins`), take jitted chunks of steps up to
 the tick of the end time (`_run_bins_chunk`), repair capacity overflows as the
-global driver does, and drift every particle to that tick (the output drift).
+global driver does, and drift every particle to that tick (the output drift). The
+start-up is the first iteration of the chunk program (`bins.step` of a state whose
+start-up is pending), so a run compiles one program for both.
 `bins_step_phases` is one step with the state after each phase, for the
 cross-check. The capacities, redo logic and error naming are `jaxsph.driver`'s.
 """
@@ -18,6 +20,7 @@ from jaxsph import checks
 from jaxsph.compilation import release_compiled_programs, sized_jit
 from jaxsph.driver import (
     _CHUNK_SCALARS,
+    CHUNK_STEPS,
     MAX_REDO,
     RunInfo,
     StepLogRow,
@@ -34,7 +37,6 @@ from jaxsph.oracle import bins, cells, timeline
 from jaxsph.oracle.integrate import StepDiag
 from jaxsph.oracle.state import Params, State
 
-start_up_jit = sized_jit(bins.start_up, static_argnames=("grid",))
 bins_step_jit = sized_jit(bins.step, static_argnames=("grid",))
 drift_to_jit = sized_jit(bins.drift_to)
 
@@ -91,29 +93,32 @@ def start_bins(state: State, params: Params, t_end: float,
                                 f"time after the start {checks.fmt(t0)} (it fixes the time "
                                 "line)", field="t_end")
     check_input(state, params, values=True)
-    state = state.replace(error=np.int32(0), time_begin=np.float64(t0),
-                          time_end=np.float64(t_end))
-    new, _diag, grid = drive(lambda g: start_up_jit(state, params, g)[:2], state, params, grid)
-    return new, grid
+    state = bins.prepare_start_up(state.replace(error=np.int32(0), time_begin=np.float64(t0),
+                                                time_end=np.float64(t_end)))
+    new, info = _chunks(state, params, _output_tick(t_end, state), limit=0, callback=None,
+                        grid=grid, chunk_steps=CHUNK_STEPS, record=())
+    return new, info.grid
 
 
-@sized_jit(static_argnames=("grid", "chunk_steps", "record"))
+@sized_jit(static_argnames=("grid", "chunk_steps", "record"), loop=True)
 def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=()):
-    """Up to ``min(chunk_steps, max_steps)`` steps with bins while the next tick <= n_out.
+    """Run the start-up if pending, then up to ``min(chunk_steps, max_steps)`` steps.
 
-    As `_run_chunk`: stops before the first step whose error bits are set. Records
-    per step ``t``, ``step_dt``, the ticks and the active and woken counts (the step
-    log), and the ``record`` fields.
+    Steps with bins, while the next tick <= n_out. As `_run_chunk`: stops before the
+    first step whose error bits are set. Records per step ``t``, ``step_dt``, the
+    ticks and the active and woken counts (the step log), and the ``record`` fields.
+    The start-up (`bins.start_up_pending`) is not a step: it counts in no ``k`` and
+    records no row.
 
-    The output drift stays a program of its own (`drift_to_jit`): taken inside this
-    one (a ``lax.cond`` after the loop), it changed how XLA compiled the steps, and
-    with them the last bits of a ``sedov_1d`` run (2e-9 relative in ``a_hydro`` at
-    its end time; benchmarks/RESULTS.md, issue 18).
+    The output drift stays a program of its own (`drift_to_jit`): it runs once per
+    run at most, where a run ends between two steps' ticks, and inside this program
+    it would be compiled into every run's chunk.
     """
     def cond(carry):
         st, dg, k, _ = carry
-        return ((k < chunk_steps) & (k < max_steps) & (dg.error == 0) &
-                (timeline.next_tick(st.tick, st.time_bin) <= n_out))
+        steps = ((k < chunk_steps) & (k < max_steps) &
+                 (timeline.next_tick(st.tick, st.time_bin) <= n_out))
+        return (dg.error == 0) & (bins.start_up_pending(st) | steps)
 
     def body(carry):
         st = carry[0]
@@ -121,7 +126,7 @@ def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=(
         row = {**{f: getattr(new, f) for f in record}, "t": new.t,
                "step_dt": new.t - st.t, "tick": info.tick,
                "updates": info.updates, "wakeups": info.wakeups}
-        return _taken_and_recorded(carry, new, d, row)
+        return _taken_and_recorded(carry, new, d, row, counts=~bins.start_up_pending(st))
 
     rec = _record_buffers(state, chunk_steps, record,
                           {**_CHUNK_SCALARS, "tick": jnp.int64, "updates": jnp.int32,
@@ -129,6 +134,11 @@ def _run_bins_chunk(state, params, n_out, max_steps, grid, chunk_steps, record=(
     init = (state, StepDiag.zero(state.x.shape[0], grid.n_levels), jnp.asarray(0, jnp.int32),
             rec)
     return jax.lax.while_loop(cond, body, init)
+
+
+def _start_up_pending(state: State) -> bool:
+    """Host `bins.start_up_pending`."""
+    return bool(np.all(np.asarray(_host(state.time_bin)) == 0))
 
 
 def _next_tick(state: State) -> int:
@@ -209,11 +219,21 @@ def _run_bins(state: State, params: Params, t_end: float, *, max_steps, callback
         raise checks.InputError(f"t_end is {checks.fmt(t_end)}, before the state's time "
                                 f"{checks.fmt(float(_host(state.t)))}", field="t_end")
     limit = np.iinfo(np.int32).max if max_steps is None else int(max_steps)
+    return _chunks(state, params, n_out, limit=limit, callback=callback, grid=grid,
+                   chunk_steps=chunk_steps, record=record)
+
+
+def _chunks(state: State, params: Params, n_out: int, *, limit: int, callback, grid,
+            chunk_steps, record):
+    """Run chunks of steps up to tick ``n_out``, then the output drift (`_run_bins`).
+
+    At most ``limit`` steps, the start-up first if pending, overflows repaired.
+    """
     steps, redos, tries, log = 0, 0, 0, []
     stopped = False
     prev_step_tick = _last_step_tick(state)
     tau = _tau(state)
-    while steps < limit and _next_tick(state) <= n_out:
+    while _start_up_pending(state) or (steps < limit and _next_tick(state) <= n_out):
         if grid is None:
             grid = allocate(state, params)
         new, diag, k, rec = _run_bins_chunk(state, params, np.int64(n_out),

@@ -3,15 +3,20 @@
 Two policies, both about XLA:CPU compilation, which dominates short runs and
 the test suite:
 
-- `sized_jit`: the compile options follow the particle count. Programs for
-  10^4 particles or more always compile with XLA's full backend optimisation,
-  whatever ``XLA_FLAGS`` say: there a step's run time outweighs its compile
-  time (3D Sod, 18,432 particles: 7.2 s a step at level 0, 1.35 s at level 3,
-  for 2 s more compile). On CPU, programs for fewer than 2,000 particles (the
-  1D cases) compile fast (`FAST_COMPILE`: level 0, no fusion emitters), about
-  twice as fast as with the defaults, and their steps take milliseconds either
-  way. Between the two, ``XLA_FLAGS`` decide (the test suite sets the fast
-  options for all of its programs).
+- `sized_jit`: the compile options follow the particle count and what the
+  program is for. Programs for 10^4 particles or more always compile with XLA's
+  full backend optimisation, whatever ``XLA_FLAGS`` say: there a step's run time
+  outweighs its compile time (3D Sod, 18,432 particles: 7.2 s a step at level 0,
+  1.35 s at level 3, for 2 s more compile). On CPU, programs for fewer than 2,000
+  particles (the 1D cases) compile fast (`FAST_COMPILE`: level 0, no fusion
+  emitters, about twice as fast as with the defaults) when they run once or a
+  few times (a start-up, one step, a cross-check's phases). A *loop* program
+  (``loop=True``: a chunk of steps, which a run calls for all of its hundreds of
+  steps) skips that tier: at the fast options its steps are about 4x slower
+  (``sod_1d``, N = 450: 9.4 ms against 2.4 ms a step inside the chunk program),
+  which costs a 1D validation more than the compile saves
+  (``benchmarks/RESULTS.md``, issue 18). Otherwise ``XLA_FLAGS`` decide (the test
+  suite sets the fast options for all of its programs).
 - `release_compiled_programs`: every compiled program keeps its machine code in
   several memory mappings, and Linux refuses new ones past ``vm.max_map_count``
   (65,530 by default; XLA then fails with "LLVM compilation error: Cannot
@@ -101,11 +106,12 @@ def enable_persistent_cache() -> str | None:
     return path
 
 
-def sized_jit(fun=None, *, static_argnames=(), n_of=None):
+def sized_jit(fun=None, *, static_argnames=(), n_of=None, loop=False):
     """`jax.jit` whose compile options follow the particle count of the call.
 
     ``FULL_OPTIMISATION`` from `FULL_OPTIMISATION_PARTICLES` on; on CPU,
-    `FAST_COMPILE` below `FAST_COMPILE_PARTICLES`; ``XLA_FLAGS`` between.
+    `FAST_COMPILE` below `FAST_COMPILE_PARTICLES` unless ``loop``; ``XLA_FLAGS``
+    otherwise.
 
     Parameters
     ----------
@@ -117,6 +123,9 @@ def sized_jit(fun=None, *, static_argnames=(), n_of=None):
         ``n_of(*args) -> int``, the particle count of a call; default the
         leading dimension of the first argument's ``x`` (a `State`) or of the
         first argument itself (an array).
+    loop : bool
+        The program steps a run many times (a chunk of steps): never the
+        fast-compile tier.
 
     Returns
     -------
@@ -124,7 +133,8 @@ def sized_jit(fun=None, *, static_argnames=(), n_of=None):
         Dispatches each call to one of three jitted versions of ``fun``.
     """
     if fun is None:
-        return functools.partial(sized_jit, static_argnames=static_argnames, n_of=n_of)
+        return functools.partial(sized_jit, static_argnames=static_argnames, n_of=n_of,
+                                 loop=loop)
     tiny = jax.jit(fun, static_argnames=static_argnames, compiler_options=FAST_COMPILE)
     small = jax.jit(fun, static_argnames=static_argnames)
     large = jax.jit(fun, static_argnames=static_argnames, compiler_options=FULL_OPTIMISATION)
@@ -142,7 +152,7 @@ def sized_jit(fun=None, *, static_argnames=(), n_of=None):
         n = count(*args)
         if n >= FULL_OPTIMISATION_PARTICLES:
             return large(*args, **kwargs)
-        if n < FAST_COMPILE_PARTICLES and jax.default_backend() == "cpu":
+        if not loop and n < FAST_COMPILE_PARTICLES and jax.default_backend() == "cpu":
             return tiny(*args, **kwargs)
         return small(*args, **kwargs)
 

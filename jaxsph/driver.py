@@ -373,19 +373,27 @@ def _record_buffers(state: State, chunk_steps: int, record, extra: dict) -> dict
     return rec
 
 
-def _taken_and_recorded(carry, new, d, row):
-    """Return a chunk's loop state after one step: recorded at row k, taken if it succeeded."""
+def _taken_and_recorded(carry, new, d, row, counts=True):
+    """Return a chunk's loop state after one step: recorded at row k, taken if it succeeded.
+
+    ``counts`` (bool scalar): whether the iteration is a step (the start-up of a run
+    with time bins is not: it is taken but neither counted nor kept in the rows).
+    """
     st, dg, k, rec = carry
     rec = {f: buf.at[k].set(row[f]) for f, buf in rec.items()}
     ok = d.error == 0
-    return taken_if(ok, new, st), dg.merge(d), k + ok.astype(jnp.int32), rec
+    return taken_if(ok, new, st), dg.merge(d), k + (ok & counts).astype(jnp.int32), rec
 
+
+#: Steps per jitted chunk of a run (`run`'s default; static: the start-up of a run with
+#: time bins uses it too, so that it runs in the program the run's steps use).
+CHUNK_STEPS = 16
 
 #: The scalars every global chunk records per step (besides the ``record`` fields).
 _CHUNK_SCALARS = {"t": jnp.float64, "step_dt": jnp.float64}
 
 
-@sized_jit(static_argnames=("grid", "chunk_steps", "record"))
+@sized_jit(static_argnames=("grid", "chunk_steps", "record"), loop=True)
 def _run_chunk(state, params, t_end, dt, max_steps, grid, chunk_steps, record=()):
     """Up to ``min(chunk_steps, max_steps)`` steps, the last one clamped to t_end.
 
@@ -581,7 +589,7 @@ def step_log_header() -> str:
 
 def run(state: State, params: Params, t_end: float = np.inf, *, max_steps: int | None = None,
         dt: float | None = None, callback: Callable | None = None, grid: cells.CellGrid |
-        None = None, chunk_steps: int = 16, record: tuple[str, ...] = ()):
+        None = None, chunk_steps: int = CHUNK_STEPS, record: tuple[str, ...] = ()):
     """Run to ``t_end`` or through ``max_steps`` steps in jitted chunks (host driver).
 
     Each chunk is a `lax.while_loop` of up to ``chunk_steps`` steps; the step

@@ -1,11 +1,11 @@
-"""What a run compiles (issue 18): start-up, chunk and output drift per grid, no probes.
+"""What a run compiles (issue 18): one chunk program per grid and the output drift, no probes.
 
 `jax.monitoring` reports every XLA compilation by the name of its function; a run
-with time bins from initial conditions to an end time must compile the start-up
-(`bins_driver.start_up_jit`), the chunk program (`_run_bins_chunk`) and the output
-drift (`drift_to_jit`) and nothing else: no probe build for the capacities
-(`capacities.neighbour_counts` counts on the host) and no eager programs on the
-host path. Also: the host count is the build's ``max_count``, and the persistent
+with time bins from initial conditions to an end time must compile the chunk
+program (`_run_bins_chunk`, which also runs the start-up) and the output drift
+(`drift_to_jit`) and nothing else: no start-up program of its own, no probe build
+for the capacities (`capacities.neighbour_counts` counts on the host) and no eager
+programs on the host path. Also: the host count is the build's ``max_count``, and the persistent
 compilation cache is on by default and reused by a second process.
 """
 
@@ -49,7 +49,7 @@ def _count(fn):
         _compiled = None
 
 
-def test_bins_run_compiles_start_up_one_chunk_program_and_the_drift():
+def test_bins_run_compiles_one_chunk_program_and_the_drift():
     # n = 56 is used by no other test: nothing of this shape is cached in the process.
     state, params, info = cases.build_ics("sod_1d", n=56)
 
@@ -65,7 +65,7 @@ def test_bins_run_compiles_start_up_one_chunk_program_and_the_drift():
 
     counts = _count(run)
     assert drifted == [True]
-    assert counts == {"jit(start_up)": 1, "jit(_run_bins_chunk)": 1, "jit(drift_to)": 1}
+    assert counts == {"jit(_run_bins_chunk)": 1, "jit(drift_to)": 1}
 
 
 @pytest.mark.parametrize("dim,spread", [(1, 1.0), (2, 6.0), (3, 1.5), (3, 12.0)])

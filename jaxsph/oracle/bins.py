@@ -17,7 +17,10 @@ same boundaries as the C engine's (``refsph_engine_drift_to``, ``_density``,
 
 The oracle computes every particle and applies the results to the active set
 (`jnp.where`): what matters are the numbers of the spec, not the work. The start-up
-(`start_up`) is phases 2–5 at tick 0 with every particle in bin 0.
+(§6) is phases 2–5 at tick 0 with every particle in bin 0 ("no step yet"): a state
+prepared for it (`prepare_start_up`) takes it as its next "step" (`step_phases` checks
+`start_up_pending`), so one program holds both, and a run compiles one chunk program
+for its start-up and its steps.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxsph.oracle import cells, ghost, hydro, kernels, timeline
 from jaxsph.oracle.force import FORCE_FIELDS, force_loop
@@ -298,8 +302,30 @@ def _after_drift(state: State, params: Params, grid: cells.CellGrid):
     return (dens, frc, k2, ts), diag, info, below
 
 
+def prepare_start_up(state: State) -> State:
+    """Return the state the start-up begins from: every particle in bin 0, at tick 0.
+
+    ``v_full`` and ``u_full`` start as the initial v and u, h is the first guess;
+    the state must carry its time line (``time_begin``, ``time_end``).
+    """
+    traced = isinstance(state.time_bin, jax.core.Tracer)
+    xp = jnp if traced else np     # on the host: no eager program to compile
+    return state.replace(time_bin=xp.zeros_like(state.time_bin), v_full=state.v,
+                         u_full=state.u, tick=xp.zeros_like(state.tick),
+                         t=xp.asarray(state.time_begin, xp.float64))
+
+
+def start_up_pending(state: State):
+    """Whether the state still needs its start-up: every particle in bin 0 (no step yet)."""
+    return jnp.all(state.time_bin == 0)
+
+
 def step_phases(state: State, params: Params, grid: cells.CellGrid):
-    """One step at the next tick, with the state after each phase.
+    """One step at the next tick, or the start-up, with the state after each phase.
+
+    A state whose start-up is pending (`start_up_pending`, as `prepare_start_up`
+    leaves it) is not drifted: phases 2–5 run at its tick 0 (``drift`` is the
+    start). Otherwise every particle drifts to the next tick first.
 
     Returns
     -------
@@ -309,15 +335,17 @@ def step_phases(state: State, params: Params, grid: cells.CellGrid):
     below : array of bool, shape (N,)
         Particles whose new step failed the dt_min / smallest-step test.
     """
-    n_next = timeline.next_tick(state.tick, state.time_bin)
+    pending = start_up_pending(state)
+    n_next = jnp.where(pending, state.tick, timeline.next_tick(state.tick, state.time_bin))
     drifted = drift_to(state, params, n_next)
+    drifted = jax.tree_util.tree_map(lambda a, b: jnp.where(pending, a, b), state, drifted)
     (dens, frc, k2, ts), diag, info, below = _after_drift(drifted, params, grid)
     info = info._replace(tick_prev=state.tick)
     return BinPhases(state, drifted, dens, frc, k2, ts), diag, info, below
 
 
 def step(state: State, params: Params, grid: cells.CellGrid):
-    """One step with bins at the next tick (jit-compatible).
+    """One step with bins at the next tick, or the start-up (jit-compatible; `step_phases`).
 
     Returns
     -------
@@ -331,10 +359,7 @@ def step(state: State, params: Params, grid: cells.CellGrid):
 
 
 def start_up(state: State, params: Params, grid: cells.CellGrid):
-    """The start-up at tick 0 (``timebins.md`` §6): phases 2–5, every particle in bin 0.
-
-    The state must carry its time line (``time_begin``, ``time_end``); ``v_full``
-    and ``u_full`` start as the initial v and u, h as the first guess.
+    """Run the start-up at tick 0 (``timebins.md`` §6): `step` of `prepare_start_up`'s state.
 
     Returns
     -------
@@ -342,20 +367,12 @@ def start_up(state: State, params: Params, grid: cells.CellGrid):
     diag : StepDiag
     info : BinInfo
     """
-    state = state.replace(time_bin=jnp.zeros_like(state.time_bin), v_full=state.v,
-                          u_full=state.u, tick=jnp.asarray(0, jnp.int64),
-                          t=jnp.asarray(state.time_begin, jnp.float64))
-    (_, _, _, ts), diag, info, _ = _after_drift(state, params, grid)
-    return ts, diag, info
+    return step(prepare_start_up(state), params, grid)
 
 
 def start_up_phases(state: State, params: Params, grid: cells.CellGrid):
     """`start_up` with the state after each phase (``drift`` is the start)."""
-    state = state.replace(time_bin=jnp.zeros_like(state.time_bin), v_full=state.v,
-                          u_full=state.u, tick=jnp.asarray(0, jnp.int64),
-                          t=jnp.asarray(state.time_begin, jnp.float64))
-    (dens, frc, k2, ts), diag, info, below = _after_drift(state, params, grid)
-    return BinPhases(state, state, dens, frc, k2, ts), diag, info, below
+    return step_phases(prepare_start_up(state), params, grid)
 
 
 def bin_histogram(time_bin):
@@ -372,4 +389,5 @@ def empty_info(n: int) -> BinInfo:
 
 __all__ = ["BinInfo", "BinPhases", "StepDiag", "active_mask", "bin_histogram", "density_active",
            "drift_to", "empty_info", "force_active", "kick", "kick2_active", "new_bins",
-           "start_up", "start_up_phases", "step", "step_phases", "tau_of", "timestep_active"]
+           "prepare_start_up", "start_up", "start_up_pending", "start_up_phases", "step",
+           "step_phases", "tau_of", "timestep_active"]
