@@ -69,6 +69,25 @@ def write_text(path, text: str) -> Path:
     return Path(path)
 
 
+def new_figure(**figure_kwargs):
+    """Return a matplotlib figure drawn by the Agg canvas, without pyplot.
+
+    A figure of its own (no pyplot state, nothing to close) and no GUI backend to
+    import: about half a second less per process than ``plt.subplots``.
+
+    Parameters
+    ----------
+    **figure_kwargs
+        Passed to ``matplotlib.figure.Figure`` (``figsize``, ``layout``, ...).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(**figure_kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
 def save_figure(fig, path, **savefig_kwargs) -> Path:
     """Save a matplotlib figure to ``path`` atomically, in the format of its suffix.
 

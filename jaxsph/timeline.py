@@ -6,9 +6,9 @@ its end, coloured by task type, with the step's efficiency in the title.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
+
+from jaxsph.files import new_figure, save_figure
 
 
 def _records(engine) -> list[dict]:
@@ -87,19 +87,17 @@ def draw(state, params, path, threads=2, mode="symmetric", time_end=None) -> dic
     """
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     records, stats = record_step(state, params, threads=threads, mode=mode, time_end=time_end)
     if not records:
         raise RuntimeError("the C engine recorded no tasks")
     labels = sorted({r["label"] for r in records})
-    cmap = plt.get_cmap("tab20")
+    cmap = matplotlib.colormaps["tab20"]
     colour = {lab: cmap(i % 20) for i, lab in enumerate(labels)}
     busy = np.asarray(stats.get("busy", []), dtype=float)[:threads]
     tasked = float(stats.get("tasked", 0.0)) or max(r["toc"] for r in records)
     efficiency = float(busy.sum() / (threads * tasked)) if tasked > 0 and busy.size else 0.0
-    fig, ax = plt.subplots(figsize=(12, 1.2 + 0.7 * threads), constrained_layout=True)
+    fig = new_figure(figsize=(12, 1.2 + 0.7 * threads), layout="constrained")
+    ax = fig.subplots()
     for lab in labels:
         rs = [r for r in records if r["label"] == lab]
         for th in range(threads):
@@ -117,6 +115,5 @@ def draw(state, params, path, threads=2, mode="symmetric", time_end=None) -> dic
                  f"{len(records)} tasks, "
                  f"step {wall * 1e3:.1f} ms, task phases {tasked * 1e3:.1f} ms, "
                  f"efficiency {efficiency:.0%}")
-    fig.savefig(Path(path), dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return {"ntasks": len(records), "threads": threads, "wall": wall, "efficiency": efficiency}

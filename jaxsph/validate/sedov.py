@@ -12,7 +12,7 @@ import dataclasses
 import numpy as np
 
 from jaxsph.analytic import sedov
-from jaxsph.files import save_figure
+from jaxsph.files import new_figure, save_figure
 from jaxsph.validate.gates import Gate
 from jaxsph.validate.norms import binned_mean
 
@@ -159,11 +159,6 @@ def plot(final: dict, prob: SedovProblem, path, title: str = "") -> None:
     title : str
         Figure title.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     r = radii(final, prob)
     dx = np.asarray(final["x"])[:, : prob.dim] - np.asarray(prob.centre)[: prob.dim]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -174,7 +169,8 @@ def plot(final: dict, prob: SedovProblem, path, title: str = "") -> None:
     edges = np.arange(0.0, rs[-1] + prob.bin_width, prob.bin_width)
     centres, means = binned_mean(r, final["rho"], edges)
     sel = r < rs[-1]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
+    fig = new_figure(figsize=(13, 3.8), layout="constrained")
+    axes = fig.subplots(1, 3)
     axes[0].plot(r[sel], np.asarray(final["rho"])[sel], ".", ms=1.5, alpha=0.25, label="particles")
     axes[0].plot(centres, means, "C1-", lw=1.2, label=f"binned ({prob.bin_width:.3g})")
     axes[1].plot(r[sel], v_r[sel], ".", ms=1.5, alpha=0.25)
@@ -186,4 +182,3 @@ def plot(final: dict, prob: SedovProblem, path, title: str = "") -> None:
     axes[0].legend(loc="upper left")
     fig.suptitle(title)
     save_figure(fig, path, dpi=110)
-    plt.close(fig)

@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 
 from jaxsph.analytic import riemann, star_state
-from jaxsph.files import save_figure
+from jaxsph.files import new_figure, save_figure
 from jaxsph.validate.gates import Gate
 from jaxsph.validate.norms import crossing, l1_norm
 
@@ -194,15 +194,11 @@ def plot(final: dict, prob: SodProblem, path, title: str = "") -> None:
     title : str
         Figure title.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     w = window(final, prob)
     xs = np.linspace(-WINDOW, WINDOW, 2001)
     ex = riemann(xs, prob.t, prob.left, prob.right, prob.gamma, x0=0.0)
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
+    fig = new_figure(figsize=(13, 3.8), layout="constrained")
+    axes = fig.subplots(1, 3)
     for ax, key, label in zip(axes, ("rho", "v", "pressure"), ("ρ", "v_x", "P")):
         ax.plot(w["x"], w[key], ".", ms=2, alpha=0.4, label="particles")
         ax.plot(xs, ex[key], "k-", lw=1, label="exact")
@@ -211,4 +207,3 @@ def plot(final: dict, prob: SodProblem, path, title: str = "") -> None:
     axes[0].legend(loc="upper right")
     fig.suptitle(title)
     save_figure(fig, path, dpi=110)
-    plt.close(fig)
