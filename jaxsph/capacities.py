@@ -39,8 +39,11 @@ CAPACITY_FACTOR = 1.25
 #: for GRID_GROWTH times the largest search radius, so that a run whose h keeps
 #: growing (a blast's centre) reshapes its grid, and recompiles, a few times only.
 #: Cheap: the levels below are still powers of two finer, and each particle still
-#: sits on the finest level that holds its search radius.
-GRID_GROWTH = 1.3
+#: sits on the finest level that holds its search radius. 2 rather than 1.3: the
+#: CI-size ``sedov_1d`` run (one level, its cells coarsening from 405 to 13 as the
+#: centre's h grows) allocates 8 grids instead of 12, and so compiles 4 chunk
+#: programs fewer (``benchmarks/RESULTS.md``, issue 18).
+GRID_GROWTH = 2.0
 #: A reallocation keeps the previous level shapes while they still hold every search
 #: radius and their finest cells are at most this factor (per axis) larger than the
 #: shapes measured afresh would be.
