@@ -77,8 +77,10 @@ def _load_input(args):
 
 
 def _load_restart(args, overrides):
-    """A restart file (``formats.md`` §2 "Restart files"): the whole state and its run
-    parameters; ``--set`` may change what does not change the run's integrator."""
+    """Load a restart file (``formats.md`` §2 "Restart files"): state and run parameters.
+
+    ``--set`` may change what does not change the run's integrator.
+    """
     from jaxsph import io
 
     state, meta = io.read_snapshot(args.ics)
@@ -149,7 +151,8 @@ def cmd_run(args) -> int:
     )
     c = result.conservation
     print(f"{result.n_steps} steps ({result.updates} particle updates) to t = {result.t:.6g} "
-          f"in {result.wall:.2f} s ({args.engine} engine, {params.integrator}); energy drift {c['energy_drift']:.2e}, "
+          f"in {result.wall:.2f} s ({args.engine} engine, {params.integrator}); "
+          f"energy drift {c['energy_drift']:.2e}, "
           f"momentum change {c['momentum_change']:.2e}; snapshots in {args.output}")
     return EXIT_OK
 

@@ -223,7 +223,7 @@ class OutputDir:
 
 
 def _restart_marks(stepper, t_end, snapshots):
-    """The rest of the first run's output series, for a run restarted from a file.
+    """Return the rest of the first run's output series, for a run restarted from a file.
 
     The first run's outputs were at ``snapshots`` evenly spaced times over its time
     line ``[time_begin, time_end]`` (``formats.md`` "Restart files"); the restart
@@ -273,7 +273,7 @@ class _Progress:
 
 
 def _activity(stepper) -> str:
-    """The progress bar's note on the last step: active particles and the bins in use."""
+    """Return the progress bar's note on the last step: active particles, bins in use."""
     if not stepper.log:
         return ""
     row = stepper.log[-1]
@@ -286,7 +286,7 @@ def _activity(stepper) -> str:
 
 
 def _passed(stepper, t_out) -> bool:
-    """An output at ``t_out`` lies strictly before the stepper's state (its tick, with bins)."""
+    """Return whether an output at ``t_out`` lies strictly before the stepper's state."""
     if not stepper.params.integrator == "bins":
         return t_out < stepper.t
     from jaxsph.oracle import timeline
@@ -360,8 +360,11 @@ class _JaxStepper:
         return self.state
 
     def after_output(self):
-        """Measure the capacities afresh from the state just written, as a run restarted
-        from that snapshot does: the same cells, so sums in the same order (bit for bit)."""
+        """Measure the capacities afresh from the state just written.
+
+        As a run restarted from that snapshot does: the same cells, so sums in the
+        same order (bit for bit).
+        """
         self.grid = None
 
     def close(self):
@@ -465,8 +468,11 @@ class _CStepper:
         return self.engine.state()
 
     def after_output(self):
-        """Rebuild the cells at the next step, as a run restarted from the snapshot just
-        written does (setting positions marks the cells out of date)."""
+        """Rebuild the cells at the next step.
+
+        As a run restarted from the snapshot just written does (setting positions
+        marks the cells out of date).
+        """
         self.engine.set("x", self.engine.get("x"))
 
     def close(self):
@@ -494,12 +500,14 @@ class StepLog:
         self.written = 0
 
     def update(self, rows):
+        """Append the rows not written yet (``rows`` is the whole log so far)."""
         for row in rows[self.written:]:
             self.fh.write(row.line() + "\n")
         self.written = len(rows)
         self.fh.flush()
 
     def close(self):
+        """Close the file."""
         self.fh.close()
 
 

@@ -18,9 +18,9 @@ import math
 import pytest
 
 from jaxsph import validate
+from jaxsph.oracle.state import INTEGRATORS
 from jaxsph.validate import sedov as sedov_gates
 from jaxsph.validate import sod as sod_gates
-from jaxsph.oracle.state import INTEGRATORS
 from jaxsph.validate.gates import load_calibration, load_thresholds, within_margin
 
 CASES = ("sod_1d", "sod_2d", "sod_3d", "sedov_1d", "sedov_2d", "sedov_3d")

@@ -200,7 +200,7 @@ def kick2_active(state: State, params: Params, active) -> State:
 
 
 def new_bins(state: State, params: Params, active, min_ngb):
-    """The bins the active particles choose (``timebins.md`` §2) and the failures.
+    """Return the bins the active particles choose (``timebins.md`` §2) and the failures.
 
     Returns
     -------
@@ -217,7 +217,7 @@ def new_bins(state: State, params: Params, active, min_ngb):
 
 
 def timestep_active(state: State, params: Params, loop: Loop1, active, min_ngb):
-    """New bins, the limiter and kick1 (``timebins.md`` §4.6–4.8, §5); the next tick.
+    """Take the new bins, the limiter and kick1 (``timebins.md`` §4.6–4.8, §5); next tick.
 
     Returns
     -------
@@ -381,7 +381,7 @@ def bin_histogram(time_bin):
 
 
 def empty_info(n: int) -> BinInfo:
-    """A `BinInfo` of no step (for scans)."""
+    """Return a `BinInfo` of no step (for scans)."""
     z = jnp.asarray(0, jnp.int32)
     t = jnp.asarray(0, jnp.int64)
     return BinInfo(t, t, z, z, jnp.zeros(n, jnp.int32))

@@ -317,7 +317,7 @@ def nonfinite_error(out: dict, names=("rho", "a_hydro", "u_dt", "h")):
 
 
 def loop_diag(loop: Loop1, err, unconverged) -> StepDiag:
-    """The `StepDiag` of one call's tables and h solve, with error bits ``err``."""
+    """Return the `StepDiag` of one call's tables and h solve, with error bits ``err``."""
     nb, info = loop.nb, loop.info
     return StepDiag(error=jnp.asarray(err, jnp.int32), level_count=nb.level_count,
                     max_home=nb.max_home, max_cum=nb.max_cum, max_count=nb.max_count,

@@ -138,8 +138,10 @@ class State:
         return dataclasses.replace(self, **changes)
 
     def to_numpy(self) -> dict[str, np.ndarray]:
-        """Return every particle field and the scalars (``t``, ``dt``, ``tick``,
-        ``time_begin``, ``time_end``) as numpy arrays."""
+        """Return every particle field and the scalars as numpy arrays.
+
+        The scalars: ``t``, ``dt``, ``tick``, ``time_begin``, ``time_end``.
+        """
         out = {k: np.asarray(getattr(self, k)) for k in PARTICLE_FIELDS}
         for k in SCALAR_FIELDS:
             out[k] = np.asarray(getattr(self, k))

@@ -61,7 +61,7 @@ def bin_step(b):
 
 
 def bin_of_step(m):
-    """Return ``floor(log2 m) - 1`` (the bin whose step is the largest power of two <= m; m >= 1)."""
+    """Return ``floor(log2 m) - 1``: the bin whose step is the largest power of 2 <= m >= 1."""
     return _i64(62) - jax.lax.clz(_i64(m))
 
 
@@ -119,7 +119,7 @@ def last_step_tick(n, time_bin):
 
 
 def ticks_of(dt, tau):
-    """Return ``trunc(dt / tau)`` as int64, computed as ``dt * (1/tau)`` and clamped (`TICKS_CLAMP`)."""
+    """Return ``trunc(dt / tau)`` as int64, as ``dt * (1/tau)``, clamped (`TICKS_CLAMP`)."""
     m = dt * (1.0 / tau)
     m = jnp.where(m >= float(TICKS_CLAMP), float(TICKS_CLAMP), m)
     return jnp.asarray(jnp.trunc(m), jnp.int64)
