@@ -65,6 +65,45 @@ void runner_box_of(const struct refsph_engine *e, const int *list, int n, struct
   box->h_max = h_max;
 }
 
+int runner_groups(const struct refsph_engine *e, const int *list, int n, int *out,
+                  int start[RUNNER_MAX_GROUPS + 1]) {
+  start[0] = 0;
+  if (n < RUNNER_GROUP_MIN) {
+    for (int l = 0; l < n; l++) out[l] = list[l];
+    start[1] = n;
+    return 1;
+  }
+  struct cell box;
+  runner_box_of(e, list, n, &box);
+  double mid[3];
+  for (int a = 0; a < 3; a++) mid[a] = box.loc[a] + 0.5 * box.width[a];
+  /* Octant o (bit a: upper half along axis a), a counting sort that keeps list order. */
+  int count[RUNNER_MAX_GROUPS] = {0};
+  for (int l = 0; l < n; l++) {
+    const double *x = e->s.parts[list[l]].x;
+    int o = 0;
+    for (int a = 0; a < e->s.geom.dim; a++) o |= (x[a] >= mid[a]) << a;
+    count[o]++;
+  }
+  int ng = 0, pos[RUNNER_MAX_GROUPS];
+  for (int o = 0, at = 0; o < RUNNER_MAX_GROUPS; o++) {
+    pos[o] = at;
+    at += count[o];
+  }
+  for (int l = 0; l < n; l++) {
+    const double *x = e->s.parts[list[l]].x;
+    int o = 0;
+    for (int a = 0; a < e->s.geom.dim; a++) o |= (x[a] >= mid[a]) << a;
+    out[pos[o]++] = list[l];
+  }
+  for (int o = 0, at = 0; o < RUNNER_MAX_GROUPS; o++) {
+    if (count[o] == 0) continue;
+    at += count[o];
+    start[++ng] = at;
+  }
+  return ng;
+}
+
 void runner_active_box(const struct refsph_engine *e, const struct cell *other,
                        struct cell *box, double *reach) {
   memset(box, 0, sizeof *box);
@@ -143,9 +182,19 @@ static int runner_cache_init(struct cache *c, int cap) {
   return REFSPH_OK;
 }
 
-int runner_reserve(struct runner *r, int cap) {
-  if (cap <= r->scratch_cap) return REFSPH_OK;
-  const size_t n = (size_t)cap;
+/** Number of arrays in struct runner_terms. */
+#define RUNNER_NTERMS 16
+
+/** @brief The arrays of @p t, for allocating and freeing them alike. */
+static void runner_terms_arrays(struct runner_terms *t, double **a[RUNNER_NTERMS]) {
+  double **const all[RUNNER_NTERMS] = {&t->r,   &t->rinv, &t->qi,  &t->wi,   &t->dwi, &t->qj,
+                                       &t->wj,  &t->dwj,  &t->wij, &t->acc,  &t->visc,
+                                       &t->vsig, &t->Wi,  &t->Wj,  &t->fij,  &t->fji};
+  for (int q = 0; q < RUNNER_NTERMS; q++) a[q] = all[q];
+}
+
+/** @brief Free the runner's scratch arrays (not the caches) and zero their pointers. */
+static void runner_scratch_free(struct runner *r) {
   free(r->list);
   free(r->list_wide);
   free(r->left);
@@ -154,17 +203,37 @@ int runner_reserve(struct runner *r, int cap) {
   free(r->facc);
   free(r->r2);
   free(r->cand);
+  free(r->group);
   free(r->reach);
   free(r->H2);
   free(r->Hinv);
   free(r->resum);
+  r->r2 = r->reach = r->H2 = r->Hinv = NULL;
+  r->cand = r->resum = r->group = NULL;
+  r->list = r->list_wide = NULL;
+  r->left = r->right = NULL;
+  r->fin = NULL;
+  r->facc = NULL;
+  double **terms[RUNNER_NTERMS];
+  runner_terms_arrays(&r->terms, terms);
+  for (int q = 0; q < RUNNER_NTERMS; q++) {
+    free(*terms[q]);
+    *terms[q] = NULL;
+  }
   r->scratch_cap = 0;
+}
+
+int runner_reserve(struct runner *r, int cap) {
+  if (cap <= r->scratch_cap) return REFSPH_OK;
+  const size_t n = (size_t)cap;
+  runner_scratch_free(r);
   r->reach = malloc(n * sizeof *r->reach);
   r->H2 = malloc(n * sizeof *r->H2);
   r->Hinv = malloc(n * sizeof *r->Hinv);
   r->resum = calloc(n, sizeof *r->resum);
   r->r2 = malloc(n * sizeof *r->r2);
   r->cand = malloc(n * sizeof *r->cand);
+  r->group = malloc(n * sizeof *r->group);
   r->list = malloc(n * sizeof *r->list);
   r->list_wide = malloc(n * sizeof *r->list_wide);
   r->left = malloc(n * sizeof *r->left);
@@ -172,8 +241,12 @@ int runner_reserve(struct runner *r, int cap) {
   r->fin = malloc(n * sizeof *r->fin);
   r->facc = malloc(n * sizeof *r->facc);
   if (!r->list || !r->list_wide || !r->left || !r->right || !r->fin || !r->facc || !r->r2 ||
-      !r->cand || !r->reach || !r->H2 || !r->Hinv || !r->resum)
+      !r->cand || !r->group || !r->reach || !r->H2 || !r->Hinv || !r->resum)
     goto fail;
+  double **terms[RUNNER_NTERMS];
+  runner_terms_arrays(&r->terms, terms);
+  for (int q = 0; q < RUNNER_NTERMS; q++)
+    if ((*terms[q] = malloc(n * sizeof **terms[q])) == NULL) goto fail;
   if (runner_cache_init(&r->ci, cap) != REFSPH_OK) goto fail;
   if (runner_cache_init(&r->cj, cap) != REFSPH_OK) goto fail;
   r->scratch_cap = cap;
@@ -188,28 +261,10 @@ void runner_clean(struct runner *r) {
   if (r == NULL) return;
   runner_cache_clean(&r->ci);
   runner_cache_clean(&r->cj);
-  free(r->list);
-  free(r->list_wide);
-  free(r->left);
-  free(r->right);
-  free(r->fin);
-  free(r->facc);
-  free(r->r2);
-  free(r->cand);
-  free(r->reach);
-  free(r->H2);
-  free(r->Hinv);
-  free(r->resum);
+  runner_scratch_free(r);
   free(r->ngb);
-  r->r2 = r->reach = r->H2 = r->Hinv = NULL;
-  r->cand = r->resum = NULL;
   r->ngb = NULL;
   r->nngb = r->ngb_cap = 0;
-  r->list = r->list_wide = NULL;
-  r->left = r->right = NULL;
-  r->fin = NULL;
-  r->facc = NULL;
-  r->scratch_cap = 0;
 }
 
 void runner_run_task(void *ctx, int runner, struct task *t) {

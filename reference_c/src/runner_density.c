@@ -30,7 +30,8 @@ static void runner_density_add(struct part *p, const struct part_density *a) {
  * @brief Copy the particles of @p cell that may interact with box @p other into @p c:
  * those within max(own H, @p reach) + @p grow of it (all if other is NULL).
  * @param own_h 0 for a gather, which must not read the h of the cached particles
- * (their cell's ghost may be changing it): they are kept if within reach + grow
+ * (their cell's ghost may be changing it): they are kept if within reach + grow, with
+ * H² = 0 and no 1/H, activity or accumulators (the gathers' sums are the particle's)
  * @param act bins pair leaves: the other side's active box (runner_active_box) and
  * its reach @p act_reach, or NULL: an inactive particle meets only active ones, so
  * one beyond it is left out (it would add to no kept sum; the order is unchanged)
@@ -49,12 +50,12 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
     const struct part *p = &parts[i];
     const double H = own_h ? gamma * p->h : 0.0;
     if (other != NULL &&
-        !cell_within(cell_point_dist2(&e->s.geom, other, p->x), fmax(H, reach) + grow))
+        !cell_within(cell_point_dist2(&e->s.geom, other, p->x), refsph_fmax(H, reach) + grow))
       continue;
     const int active = engine_part_active(e, p);
     if (act != NULL && !active &&
         (act_reach < 0.0 ||
-         !cell_within(cell_point_dist2(&e->s.geom, act, p->x), fmax(H, act_reach))))
+         !cell_within(cell_point_dist2(&e->s.geom, act, p->x), refsph_fmax(H, act_reach))))
       continue;
     c->idx[n] = (int)cell->offset + i;
     c->x[n] = runner_frame_x(f, g, 0, p->x[0]);
@@ -65,10 +66,12 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
     c->vz[n] = p->v_pred[2];
     c->m[n] = p->m;
     c->H2[n] = H * H;
-    c->Hinv[n] = own_h ? 1.0 / H : 0.0;
-    c->active[n] = active;
-    if (active) c->act[nact++] = n;
-    runner_density_zero(&c->dacc[n]);
+    if (own_h) {  /* a pair loop's: a gather has no sums in the cache */
+      c->Hinv[n] = 1.0 / H;
+      c->active[n] = active;
+      if (active) c->act[nact++] = n;
+      runner_density_zero(&c->dacc[n]);
+    }
     n++;
   }
   c->n = n;
@@ -101,7 +104,8 @@ static inline void runner_density_pair(const struct kernel *k, const struct cell
 
 /**
  * @brief Particle @p i of cache @p a against the entries [@p from, @p to) of cache @p b:
- * the entries within reach first (runner_candidates), then the pair terms, in order.
+ * the entries within reach first (runner_candidates), their distances and kernels at
+ * both radii (runner_density_pass, vectorised), then the sums of iact_density, in order.
  */
 static inline void runner_density_row(struct runner *r, const struct cache *a, int i,
                                       struct cache *b, int from, int to, int wrap,
@@ -110,9 +114,24 @@ static inline void runner_density_row(struct runner *r, const struct cache *a, i
   const struct cell_geom *g = &r->e->s.geom;
   const int n = runner_candidates(g, b, from, to, a->x[i], a->y[i], a->z[i], a->H2[i], wrap,
                                   r->r2, r->cand);
+  const struct runner_terms *t = &r->terms;
+  runner_density_pass(k, n, r->cand, r->r2, a->Hinv[i], b->Hinv, &r->terms);
   for (int l = 0; l < n; l++) {
     const int j = r->cand[l];
-    runner_density_pair_at(k, g, a, i, b, j, r->r2[j], wrap, ai);
+    const double dx[3] = {runner_sep(g, 0, a->x[i], b->x[j], wrap),
+                          runner_sep(g, 1, a->y[i], b->y[j], wrap),
+                          runner_sep(g, 2, a->z[i], b->z[j], wrap)};
+    const double dv[3] = {a->vx[i] - b->vx[j], a->vy[i] - b->vy[j], a->vz[i] - b->vz[j]};
+    /* iact_density with the kernels of the pass: i gains j's term if r² < H_i², j i's. */
+    if (r->r2[j] < a->H2[i])
+      iact_density_sums(k, t->qi[l], t->wi[l], t->dwi[l], t->r[l], t->rinv[l], dx, dv,
+                        b->m[j], ai);
+    if (r->r2[j] < b->H2[j]) {
+      const double mdx[3] = {-dx[0], -dx[1], -dx[2]};
+      const double mdv[3] = {-dv[0], -dv[1], -dv[2]};
+      iact_density_sums(k, t->qj[l], t->wj[l], t->dwj[l], t->r[l], t->rinv[l], mdx, mdv,
+                        a->m[i], &b->dacc[j]);
+    }
   }
 }
 
@@ -289,25 +308,30 @@ void runner_gather_density(struct runner *r, int tc, const int *list, int n, int
   const struct refsph_engine *e = r->e;
   const struct kernel *k = &e->kernel;
   const size_t first = e->s.cells[tc].offset;
-  double H_max = 0.0;
   for (int l = 0; l < n; l++) {
     struct part *p = &e->s.parts[list[l]];
     hydro_init_part(p);
     iact_density_self(k, p->m, &p->density);
-    H_max = fmax(H_max, record ? r->reach[(size_t)list[l] - first] : k->gamma * p->h);
   }
-  const struct cell *tcell = &e->s.cells[tc];
-  /* Bins: a few active particles of a cell need only the neighbours around them. The
-   * box of their current positions (no drift margin) stands in for the cell's: it
-   * prunes more and never drops a neighbour, so the sums are the same. */
-  struct cell around;
-  if (e->bins && n > 0) {
-    runner_box_of(e, list, n, &around);
-    tcell = &around;
-  }
+  /* By group (runner_groups), each pruned with the box of its particles' current
+   * positions (no drift margin: it prunes more than the cell's box and never drops a
+   * neighbour; with bins, the few active particles of a cell need only the neighbours
+   * around them), so the sums are the same. */
+  int start[RUNNER_MAX_GROUPS + 1];
+  const int ng = runner_groups(e, list, n, r->group, start);
   const int slot = e->tcell_slot[tc];
-  for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
-    runner_gather_density_rec(r, tcell, e->ngb[q], list, n, H_max, first, record);
+  for (int gi = 0; gi < ng; gi++) {
+    const int *sub = r->group + start[gi];
+    const int m = start[gi + 1] - start[gi];
+    double H_max = 0.0;
+    for (int l = 0; l < m; l++)
+      H_max = fmax(H_max, record ? r->reach[(size_t)sub[l] - first]
+                                 : k->gamma * e->s.parts[sub[l]].h);
+    struct cell around;
+    runner_box_of(e, sub, m, &around);
+    for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
+      runner_gather_density_rec(r, &around, e->ngb[q], sub, m, H_max, first, record);
+  }
 }
 
 void runner_density_from_ngb(struct runner *r, size_t first, const int *list, int n) {

@@ -17,7 +17,7 @@ static void runner_force_add(struct part *p, const struct force_acc *a) {
   for (int k = 0; k < 3; k++) f->a_hydro[k] += a->a[k];
   f->u_dt += a->u_dt;
   f->h_dt += a->h_dt;
-  f->v_sig = fmax(f->v_sig, a->v_sig);
+  f->v_sig = refsph_fmax(f->v_sig, a->v_sig);
   if (a->min_ngb < p->min_ngb) p->min_ngb = a->min_ngb;
 }
 
@@ -40,11 +40,12 @@ static inline void runner_force_ngb_bin(struct force_acc *a, int b) {
  * one beyond it is left out. It would interact with nothing, so the other sums and
  * their order are unchanged.
  * @param f the loop's frame: positions are cached as their images in it
+ * @param sums 1 for a pair loop (zeroed accumulators, activity); 0 for a gather
  */
 static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
                                const struct cell *cell, const struct cell *other, double reach,
                                double grow, const struct cell *act, double act_reach,
-                               const struct runner_frame *f) {
+                               const struct runner_frame *f, int sums) {
   const struct cell_geom *g = &e->s.geom;
   const struct part *parts = e->s.parts + cell->offset;
   int n = 0, nact = 0;
@@ -52,12 +53,12 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
     const struct part *p = &parts[i];
     const double H = p->fin.H;
     if (other != NULL &&
-        !cell_within(cell_point_dist2(&e->s.geom, other, p->x), fmax(H, reach) + grow))
+        !cell_within(cell_point_dist2(&e->s.geom, other, p->x), refsph_fmax(H, reach) + grow))
       continue;
     const int active = engine_part_active(e, p);
     if (act != NULL && !active &&
         (act_reach < 0.0 ||
-         !cell_within(cell_point_dist2(&e->s.geom, act, p->x), fmax(H, act_reach))))
+         !cell_within(cell_point_dist2(&e->s.geom, act, p->x), refsph_fmax(H, act_reach))))
       continue;
     c->idx[n] = (int)cell->offset + i;
     c->x[n] = runner_frame_x(f, g, 0, p->x[0]);
@@ -68,10 +69,12 @@ static void runner_cache_force(const struct refsph_engine *e, struct cache *c,
     c->vz[n] = p->v_pred[2];
     c->H2[n] = H * H;
     c->bin[n] = p->time_bin;
-    c->active[n] = active;
-    if (c->active[n]) c->act[nact++] = n;
     c->fin[n] = p->fin;
-    runner_force_acc_zero(&c->facc[n]);
+    if (sums) {  /* a pair loop's: a gather has no sums in the cache */
+      c->active[n] = active;
+      if (active) c->act[nact++] = n;
+      runner_force_acc_zero(&c->facc[n]);
+    }
     n++;
   }
   c->n = n;
@@ -106,7 +109,8 @@ static inline void runner_force_pair(const struct kernel *k, const struct cell_g
 
 /**
  * @brief Particle @p i of cache @p a against the entries [@p from, @p to) of cache @p b:
- * the entries within reach first (runner_candidates), then the pair terms, in order.
+ * the entries within reach first (runner_candidates), their pair quantities
+ * (runner_force_pass, vectorised), then both sides' terms (iact_force_apply), in order.
  */
 static inline void runner_force_row(struct runner *r, struct cache *a, int i, struct cache *b,
                                     int from, int to, int wrap, struct force_acc *ai) {
@@ -114,9 +118,22 @@ static inline void runner_force_row(struct runner *r, struct cache *a, int i, st
   const struct cell_geom *g = &r->e->s.geom;
   const int n = runner_candidates(g, b, from, to, a->x[i], a->y[i], a->z[i], a->H2[i], wrap,
                                   r->r2, r->cand);
+  const double xi[3] = {a->x[i], a->y[i], a->z[i]}, vi[3] = {a->vx[i], a->vy[i], a->vz[i]};
+  runner_force_pass(k, g, wrap, n, r->cand, r->r2, b, xi, vi, &a->fin[i], &r->terms);
+  const struct runner_terms *t = &r->terms;
   for (int l = 0; l < n; l++) {
     const int j = r->cand[l];
-    runner_force_pair_at(k, g, a, i, b, j, r->r2[j], wrap, ai);
+    if (r->r2[j] == 0.0) continue;
+    const double dx[3] = {runner_sep(g, 0, xi[0], b->x[j], wrap),
+                          runner_sep(g, 1, xi[1], b->y[j], wrap),
+                          runner_sep(g, 2, xi[2], b->z[j], wrap)};
+    const struct force_pair fp = {.r = t->r[l], .rinv = t->rinv[l], .wij = t->wij[l],
+                                  .acc = t->acc[l], .visc = t->visc[l], .vsig = t->vsig[l],
+                                  .Wi = t->Wi[l], .Wj = t->Wj[l], .fij = t->fij[l],
+                                  .fji = t->fji[l]};
+    iact_force_apply(&fp, dx, &a->fin[i], &b->fin[j], ai, &b->facc[j]);
+    runner_force_ngb_bin(ai, b->bin[j]);
+    runner_force_ngb_bin(&b->facc[j], a->bin[i]);
   }
 }
 
@@ -127,7 +144,7 @@ static void runner_doself_force_leaf(struct runner *r, const struct cell *cell) 
   struct runner_frame f;
   runner_frame_of(e, cell, cell, &f);
   const int wrap = !f.ok;
-  runner_cache_force(e, c, cell, NULL, 0.0, 0.0, NULL, 0.0, &f);
+  runner_cache_force(e, c, cell, NULL, 0.0, 0.0, NULL, 0.0, &f, 1);
   /* Only pairs with an active particle count (every pair in global mode): an inactive
    * i meets only the active j > i (c->act from q), in the order of the full double
    * loop, so the kept sums round the same; O(active x count) work. */
@@ -167,11 +184,9 @@ static void runner_dopair_force_leaf(struct runner *r, const struct cell *ci,
   struct runner_frame f;
   runner_frame_of(e, ci, cj, &f);
   const int wrap = !f.ok;
-  runner_cache_force(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, act_cj,
-                     reach_j, &f);
+  runner_cache_force(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, act_cj, reach_j, &f, 1);
   if (a->n == 0) return;
-  runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, act_ci,
-                     reach_i, &f);
+  runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, act_ci, reach_i, &f, 1);
   if (b->n == 0) return;
   /* An inactive i meets only b's active j (b->act), in the full loop's order. */
   if (a->nact == 0 && b->nact == 0) return;
@@ -204,12 +219,11 @@ void runner_doself_force(struct runner *r, int c) {
 }
 
 /**
- * @brief Gather the force on every (active) particle of @p tc from one leaf (or
- * recurse); @p box bounds tc's particles for the pruning (tc itself, or with bins the
- * box of its active particles).
+ * @brief Gather the force on the particles @p list (@p n of them, active, of task cell
+ * @p tc) from one leaf (or recurse); @p box bounds them for the pruning.
  */
 static void runner_gather_force_rec(struct runner *r, const struct cell *tc,
-                                    const struct cell *box, int cb) {
+                                    const struct cell *box, int cb, const int *list, int n) {
   const struct refsph_engine *e = r->e;
   const struct cell *b = &e->s.cells[cb];
   const struct kernel *k = &e->kernel;
@@ -218,30 +232,31 @@ static void runner_gather_force_rec(struct runner *r, const struct cell *tc,
   const double reach = k->gamma * fmax(box->h_max, b->h_max) + box->dx_max + b->dx_max;
   if (!cell_within(cell_box_dist2(g, box, b), reach)) return;
   if (b->split) {
-    for (int q = 0; q < b->nprogeny; q++) runner_gather_force_rec(r, tc, box, b->progeny[q]);
+    for (int q = 0; q < b->nprogeny; q++)
+      runner_gather_force_rec(r, tc, box, b->progeny[q], list, n);
     return;
   }
   struct cache *c = &r->cj;
   struct runner_frame f;
   runner_frame_of(e, box, b, &f);
   const int wrap = !f.ok;
-  runner_cache_force(e, c, b, box, k->gamma * box->h_max, box->dx_max, NULL, 0.0, &f);
+  runner_cache_force(e, c, b, box, k->gamma * box->h_max, box->dx_max, NULL, 0.0, &f, 0);
   if (c->n == 0) return;
   const double H_b = k->gamma * b->h_max;
-  for (int l = 0; l < tc->count; l++) {
-    const int pi_index = (int)tc->offset + l;
+  for (int q = 0; q < n; q++) {
+    const int pi_index = list[q];
+    const int l = pi_index - (int)tc->offset;
     const struct part *pi = &e->s.parts[pi_index];
-    if (!engine_part_active(e, pi)) continue;
     const struct force_in *fi = &r->fin[l];
-    if (!cell_within(cell_point_dist2(g, b, pi->x), fmax(fi->H, H_b) + b->dx_max)) continue;
+    if (!cell_within(cell_point_dist2(g, b, pi->x), refsph_fmax(fi->H, H_b) + b->dx_max)) continue;
     const double H2i = fi->H * fi->H;
     const double xi[3] = {runner_frame_x(&f, g, 0, pi->x[0]), runner_frame_x(&f, g, 1, pi->x[1]),
                           runner_frame_x(&f, g, 2, pi->x[2])};
     struct force_acc acc = r->facc[l];
     const int ncand = runner_candidates(g, c, 0, c->n, xi[0], xi[1], xi[2], H2i, wrap, r->r2,
                                         r->cand);
-    for (int q = 0; q < ncand; q++) {
-      const int j = r->cand[q];
+    for (int s = 0; s < ncand; s++) {
+      const int j = r->cand[s];
       const double r2 = r->r2[j];
       if (c->idx[j] == pi_index || r2 == 0.0) continue;
       const double dx[3] = {runner_sep(g, 0, xi[0], c->x[j], wrap),
@@ -259,27 +274,29 @@ static void runner_gather_force_rec(struct runner *r, const struct cell *tc,
 void runner_gather_force(struct runner *r, int tc) {
   const struct refsph_engine *e = r->e;
   const struct cell *tcell = &e->s.cells[tc];
+  int n = 0;
   for (int l = 0; l < tcell->count; l++) {
-    r->fin[l] = e->s.parts[tcell->offset + (size_t)l].fin;
+    const struct part *p = &e->s.parts[tcell->offset + (size_t)l];
+    r->fin[l] = p->fin;
     runner_force_acc_zero(&r->facc[l]);
+    if (engine_part_active(e, p)) r->list[n++] = (int)tcell->offset + l;
   }
-  /* Bins: prune with the box of the cell's active particles (the same pairs, in the
-   * same order, are summed). */
-  const struct cell *box = tcell;
-  struct cell around;
-  if (e->bins) {
-    int n = 0;
-    for (int l = 0; l < tcell->count; l++)
-      if (engine_part_active(e, &e->s.parts[tcell->offset + (size_t)l]))
-        r->list[n++] = (int)tcell->offset + l;
-    runner_box_of(e, r->list, n, &around);
-    box = &around;
-  }
+  /* By group (runner_groups), each pruned with the box of its particles' current
+   * positions (never drops a neighbour; bins: only the cell's active particles), so the
+   * same pairs, in the same order, are summed for each particle. */
+  int start[RUNNER_MAX_GROUPS + 1];
+  const int ng = runner_groups(e, r->list, n, r->group, start);
   const int slot = e->tcell_slot[tc];
-  for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
-    runner_gather_force_rec(r, tcell, box, e->ngb[q]);
-  for (int l = 0; l < tcell->count; l++) {
-    struct part *p = &e->s.parts[tcell->offset + (size_t)l];
-    if (engine_part_active(e, p)) runner_force_add(p, &r->facc[l]);
+  for (int gi = 0; gi < ng; gi++) {
+    const int *sub = r->group + start[gi];
+    const int m = start[gi + 1] - start[gi];
+    struct cell box;
+    runner_box_of(e, sub, m, &box);
+    for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
+      runner_gather_force_rec(r, tcell, &box, e->ngb[q], sub, m);
+  }
+  for (int q = 0; q < n; q++) {
+    struct part *p = &e->s.parts[r->list[q]];
+    runner_force_add(p, &r->facc[r->list[q] - (int)tcell->offset]);
   }
 }
