@@ -116,6 +116,20 @@ void runner_active_box(const struct refsph_engine *e, const struct cell *other,
   *reach = e->kernel.gamma * other->h_max;
 }
 
+void runner_pair_setup(const struct refsph_engine *e, const struct cell *ci,
+                       const struct cell *cj, struct runner_pair_setup *ps) {
+  ps->reach_i = ps->reach_j = 0.0;
+  ps->act_ci = ps->act_cj = NULL;
+  if (e->bins) {
+    runner_active_box(e, ci, &ps->act_i, &ps->reach_i);
+    runner_active_box(e, cj, &ps->act_j, &ps->reach_j);
+    ps->act_ci = &ps->act_i;
+    ps->act_cj = &ps->act_j;
+  }
+  runner_frame_of(e, ci, cj, &ps->f);
+  ps->wrap = !ps->f.ok;
+}
+
 void runner_frame_of(const struct refsph_engine *e, const struct cell *a, const struct cell *b,
                      struct runner_frame *f) {
   const struct cell_geom *g = &e->s.geom;

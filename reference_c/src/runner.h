@@ -228,6 +228,23 @@ void runner_active_box(const struct refsph_engine *e, const struct cell *other,
 
 void runner_box_of(const struct refsph_engine *e, const int *list, int n, struct cell *box);
 
+/** What a pair loop over two leaves sets up before it fills its caches. */
+struct runner_pair_setup {
+  struct cell act_i, act_j;  /*!< bins: the active boxes of ci and cj (runner_active_box) */
+  double reach_i, reach_j;   /*!< bins: their reaches */
+  const struct cell *act_ci, *act_cj; /*!< &act_i, &act_j with bins, else NULL */
+  struct runner_frame f;     /*!< the frame of the two leaves */
+  int wrap;                  /*!< !f.ok: the loops wrap every separation */
+};
+
+/**
+ * @brief The shared prologue of the density and force pair loops over leaves @p ci and
+ * @p cj: with bins, each side's active box (a side keeps only the inactive particles
+ * near the other's active ones), and the frame of the pair.
+ */
+void runner_pair_setup(const struct refsph_engine *e, const struct cell *ci,
+                       const struct cell *cj, struct runner_pair_setup *ps);
+
 /** Most groups of runner_groups (the octants of a box). */
 #define RUNNER_MAX_GROUPS 8
 /** Lists shorter than this stay one group. */

@@ -171,22 +171,14 @@ static void runner_dopair_force_leaf(struct runner *r, const struct cell *ci,
   const struct refsph_engine *e = r->e;
   const double gamma = e->kernel.gamma;
   struct cache *a = &r->ci, *b = &r->cj;
-  /* Bins: each side keeps only the inactive particles near the other's active ones. */
-  struct cell act_i, act_j;
-  double reach_i = 0.0, reach_j = 0.0;
-  const struct cell *act_ci = NULL, *act_cj = NULL;
-  if (e->bins) {
-    runner_active_box(e, ci, &act_i, &reach_i);
-    runner_active_box(e, cj, &act_j, &reach_j);
-    act_ci = &act_i;
-    act_cj = &act_j;
-  }
-  struct runner_frame f;
-  runner_frame_of(e, ci, cj, &f);
-  const int wrap = !f.ok;
-  runner_cache_force(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, act_cj, reach_j, &f, 1);
+  struct runner_pair_setup ps;
+  runner_pair_setup(e, ci, cj, &ps);
+  const int wrap = ps.wrap;
+  runner_cache_force(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, ps.act_cj, ps.reach_j, &ps.f,
+                     1);
   if (a->n == 0) return;
-  runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, act_ci, reach_i, &f, 1);
+  runner_cache_force(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, ps.act_ci, ps.reach_i, &ps.f,
+                     1);
   if (b->n == 0) return;
   /* An inactive i meets only b's active j (b->act), in the full loop's order. */
   if (a->nact == 0 && b->nact == 0) return;
