@@ -46,7 +46,6 @@ set(REFSPH_SOURCES
   src/runner.c
   src/runner_density.c
   src/runner_force.c
-  src/runner_pairs.c
   src/runner_ghost.c
   src/runner_kick_drift.c
   src/runner_limiter.c
@@ -57,14 +56,6 @@ set(REFSPH_SOURCES
   src/task.c
   src/threadpool.c
 )
-
-# The vectorised pair passes (runner_pairs.c): their loops have no branches only if gcc
-# may compute both arms of a select (-fno-trapping-math: no FP traps are enabled) and
-# sqrt without errno (-fno-math-errno: r² >= 0). Neither changes a value (no
-# reassociation, no contraction: -ffp-contract=off stays), so the terms are bitwise
-# those of the scalar code.
-set_source_files_properties(src/runner_pairs.c PROPERTIES COMPILE_OPTIONS
-                            "-fno-trapping-math;-fno-math-errno")
 
 if(REFSPH_SANITIZE STREQUAL "thread")
   # The O(N^2) reference sums of the tests (naive.c) run in the calling thread on a

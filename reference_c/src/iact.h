@@ -19,20 +19,22 @@
 
 /**
  * @brief Add j's contribution to the raw density sums of i (r < H_i assumed), given
- * the kernel at q = r/H_i: @p w = w(q), @p dw = w'(q) (kernel_deval; the vectorised
- * pair passes evaluate it for many pairs at once), and the reciprocal distance
- * @p rinv = 1/r (0 where r = 0), which both sides of a pair share.
+ * the reciprocal distance @p rinv = 1/r (0 where r = 0), which both sides of a pair share.
  * @param k kernel
- * @param q r/H_i
  * @param r distance (r = 0 for coincident particles: no ∇·v, ∇×v term)
+ * @param rinv 1/r, or 0 if r = 0
  * @param dx x_i − x_j
  * @param dv v_i − v_j
  * @param mj mass of j
+ * @param Hinv_i 1/H_i
  * @param di accumulators of i
  */
-static inline void iact_density_sums(const struct kernel *k, double q, double w, double dw,
-                                     double r, double rinv, const double dx[3],
-                                     const double dv[3], double mj, struct part_density *di) {
+static inline void iact_density_term(const struct kernel *k, double r, double rinv,
+                                     const double dx[3], const double dv[3], double mj,
+                                     double Hinv_i, struct part_density *di) {
+  const double q = r * Hinv_i;
+  double w, dw;
+  kernel_deval(k, q, &w, &dw);
   const double wdh = k->dim * w + q * dw;
   di->rho += mj * w;
   di->rho_dh += mj * wdh;
@@ -47,21 +49,6 @@ static inline void iact_density_sums(const struct kernel *k, double q, double w,
     di->rot_v[1] += fac * (dv[2] * dx[0] - dv[0] * dx[2]);
     di->rot_v[2] += fac * (dv[0] * dx[1] - dv[1] * dx[0]);
   }
-}
-
-/**
- * @brief Add j's contribution to the raw density sums of i (r < H_i assumed): the
- * kernel at q = r/H_i, then iact_density_sums.
- * @param rinv 1/r, or 0 if r = 0
- * @param Hinv_i 1/H_i
- */
-static inline void iact_density_term(const struct kernel *k, double r, double rinv,
-                                     const double dx[3], const double dv[3], double mj,
-                                     double Hinv_i, struct part_density *di) {
-  const double q = r * Hinv_i;
-  double w, dw;
-  kernel_deval(k, q, &w, &dw);
-  iact_density_sums(k, q, w, dw, r, rinv, dx, dv, mj, di);
 }
 
 /** @brief The reciprocal distance of the pair terms: 1/r, or 0 for r = 0. */
@@ -146,11 +133,11 @@ static inline void iact_force_pair(const struct kernel *k, double r2, const doub
                                    const double dv[3], const struct force_in *pi,
                                    const struct force_in *pj, struct force_pair *fp) {
   const double r = sqrt(r2), rinv = 1.0 / r;
-  double w, dwi, dwj;  /* ∂W/∂r is 0 beyond each side's support (r >= H) */
-  kernel_deval(k, r * pi->Hinv, &w, &dwi);
-  kernel_deval(k, r * pj->Hinv, &w, &dwj);
-  const double Wi = r < pi->H ? pi->dwscale * dwi : 0.0;
-  const double Wj = r < pj->H ? pj->dwscale * dwj : 0.0;
+  double w, dwi = 0.0, dwj = 0.0;
+  if (r < pi->H) kernel_deval(k, r * pi->Hinv, &w, &dwi);
+  if (r < pj->H) kernel_deval(k, r * pj->Hinv, &w, &dwj);
+  const double Wi = pi->dwscale * dwi;
+  const double Wj = pj->dwscale * dwj;
   const double fij = 1.0 - pi->f * pj->minv;  /* 1 − f_i/m_j */
   const double fji = 1.0 - pj->f * pi->minv;  /* 1 − f_j/m_i */
   const double wij = dv[0] * dx[0] + dv[1] * dx[1] + dv[2] * dx[2];
@@ -195,31 +182,24 @@ static inline void iact_nonsym_force(const struct kernel *k, double r2, const do
 }
 
 /**
- * @brief The symmetric force terms of an evaluated pair @p fp: i's, and j's as j would
- * compute them for itself (dx → −dx, and the roles of i and j swapped).
+ * @brief Symmetric force: both sides from one evaluation; j's update is the one j
+ * would compute for itself (dx → −dx, and the roles of i and j swapped).
  */
-static inline void iact_force_apply(const struct force_pair *fp, const double dx[3],
-                                    const struct force_in *pi, const struct force_in *pj,
-                                    struct force_acc *ai, struct force_acc *aj) {
-  iact_force_apply_i(fp, dx, pi, pj, ai);
-  /* Seen from j: x_ji = −x_ij, W'_j and f_ji take the roles of W'_i and f_ij. */
-  struct force_pair fq = *fp;
-  fq.Wi = fp->Wj;
-  fq.Wj = fp->Wi;
-  fq.fij = fp->fji;
-  fq.fji = fp->fij;
-  const double mdx[3] = {-dx[0], -dx[1], -dx[2]};
-  iact_force_apply_i(&fq, mdx, pj, pi, aj);
-}
-
-/** @brief Symmetric force: both sides from one evaluation (iact_force_apply). */
 static inline void iact_force(const struct kernel *k, double r2, const double dx[3],
                               const double dv[3], const struct force_in *pi,
                               const struct force_in *pj, struct force_acc *ai,
                               struct force_acc *aj) {
   struct force_pair fp;
   iact_force_pair(k, r2, dx, dv, pi, pj, &fp);
-  iact_force_apply(&fp, dx, pi, pj, ai, aj);
+  iact_force_apply_i(&fp, dx, pi, pj, ai);
+  /* Seen from j: x_ji = −x_ij, W'_j and f_ji take the roles of W'_i and f_ij. */
+  struct force_pair fq = fp;
+  fq.Wi = fp.Wj;
+  fq.Wj = fp.Wi;
+  fq.fij = fp.fji;
+  fq.fji = fp.fij;
+  const double mdx[3] = {-dx[0], -dx[1], -dx[2]};
+  iact_force_apply_i(&fq, mdx, pj, pi, aj);
 }
 
 #endif /* REFSPH_IACT_H */

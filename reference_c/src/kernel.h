@@ -67,36 +67,37 @@ static inline int kernel_init(struct kernel *k, int type, int dim) {
 
 /**
  * @brief Evaluate the dimensionless kernel w(q) and its derivative w'(q).
- *
- * Written without branches on q (each piece is evaluated and the right one selected),
- * so that the pair passes over many q vectorise; the values are those of the piecewise
- * definition, bit for bit.
  * @param k kernel constants
  * @param q r/H, >= 0
  * @param w receives w(q) (0 for q >= 1)
  * @param dw receives w'(q) (0 for q >= 1)
  */
 static inline void kernel_deval(const struct kernel *k, double q, double *w, double *dw) {
+  if (q >= 1.0) {
+    *w = 0.0;
+    *dw = 0.0;
+    return;
+  }
   const double t = 1.0 - q;
-  double wq, dwq;
   if (k->type == REFSPH_KERNEL_CUBIC_SPLINE) {
-    /* 3q³ − 3q² + ½ and its derivative 9q² − 6q for q < ½, else (1−q)³ and −3(1−q)². */
-    const double inner = (3.0 * q - 3.0) * q * q + 0.5, dinner = (9.0 * q - 6.0) * q;
-    const double outer = t * t * t, douter = -3.0 * t * t;
-    wq = q < 0.5 ? inner : outer;
-    dwq = q < 0.5 ? dinner : douter;
+    if (q < 0.5) {
+      /* 3q³ − 3q² + ½ and its derivative 9q² − 6q. */
+      *w = (3.0 * q - 3.0) * q * q + 0.5;
+      *dw = (9.0 * q - 6.0) * q;
+    } else {
+      *w = t * t * t;
+      *dw = -3.0 * t * t;
+    }
   } else if (k->dim == 1) {
     /* Wendland C2 in 1D: (1−q)³(1+3q). */
-    wq = t * t * t * (1.0 + 3.0 * q);
-    dwq = -12.0 * q * t * t;
+    *w = t * t * t * (1.0 + 3.0 * q);
+    *dw = -12.0 * q * t * t;
   } else {
     /* Wendland C2 in 2D/3D: (1−q)⁴(1+4q). */
     const double t2 = t * t;
-    wq = t2 * t2 * (1.0 + 4.0 * q);
-    dwq = -20.0 * q * t2 * t;
+    *w = t2 * t2 * (1.0 + 4.0 * q);
+    *dw = -20.0 * q * t2 * t;
   }
-  *w = q >= 1.0 ? 0.0 : wq;
-  *dw = q >= 1.0 ? 0.0 : dwq;
 }
 
 /** @brief x^d for d = 1, 2, 3 (repeated multiplication, as x**d in numpy). */

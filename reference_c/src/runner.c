@@ -196,17 +196,6 @@ static int runner_cache_init(struct cache *c, int cap) {
   return REFSPH_OK;
 }
 
-/** Number of arrays in struct runner_terms. */
-#define RUNNER_NTERMS 16
-
-/** @brief The arrays of @p t, for allocating and freeing them alike. */
-static void runner_terms_arrays(struct runner_terms *t, double **a[RUNNER_NTERMS]) {
-  double **const all[RUNNER_NTERMS] = {&t->r,   &t->rinv, &t->qi,  &t->wi,   &t->dwi, &t->qj,
-                                       &t->wj,  &t->dwj,  &t->wij, &t->acc,  &t->visc,
-                                       &t->vsig, &t->Wi,  &t->Wj,  &t->fij,  &t->fji};
-  for (int q = 0; q < RUNNER_NTERMS; q++) a[q] = all[q];
-}
-
 /** @brief Free the runner's scratch arrays (not the caches) and zero their pointers. */
 static void runner_scratch_free(struct runner *r) {
   free(r->list);
@@ -228,12 +217,6 @@ static void runner_scratch_free(struct runner *r) {
   r->left = r->right = NULL;
   r->fin = NULL;
   r->facc = NULL;
-  double **terms[RUNNER_NTERMS];
-  runner_terms_arrays(&r->terms, terms);
-  for (int q = 0; q < RUNNER_NTERMS; q++) {
-    free(*terms[q]);
-    *terms[q] = NULL;
-  }
   r->scratch_cap = 0;
 }
 
@@ -257,10 +240,6 @@ int runner_reserve(struct runner *r, int cap) {
   if (!r->list || !r->list_wide || !r->left || !r->right || !r->fin || !r->facc || !r->r2 ||
       !r->cand || !r->group || !r->reach || !r->H2 || !r->Hinv || !r->resum)
     goto fail;
-  double **terms[RUNNER_NTERMS];
-  runner_terms_arrays(&r->terms, terms);
-  for (int q = 0; q < RUNNER_NTERMS; q++)
-    if ((*terms[q] = malloc(n * sizeof **terms[q])) == NULL) goto fail;
   if (runner_cache_init(&r->ci, cap) != REFSPH_OK) goto fail;
   if (runner_cache_init(&r->cj, cap) != REFSPH_OK) goto fail;
   r->scratch_cap = cap;

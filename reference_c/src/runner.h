@@ -57,17 +57,6 @@ struct runner_ngb {
 /** Recorded reach of the ghost's first re-summation, over the trial search radius. */
 #define RUNNER_NGB_REACH 1.1
 
-/**
- * The per-pair quantities of one particle's candidates, by candidate (the vectorised
- * passes of runner_pairs.c fill them, the pair loops add them up in order).
- */
-struct runner_terms {
-  double *r, *rinv;       /*!< distance, 1/r (density: 0 for r = 0) */
-  double *qi, *wi, *dwi;  /*!< density: q = r/H_i, w(q), w'(q) */
-  double *qj, *wj, *dwj;  /*!< density: the same at H_j */
-  double *wij, *acc, *visc, *vsig, *Wi, *Wj, *fij, *fji; /*!< force: struct force_pair */
-};
-
 /** One runner (thread of the task graph). Touched only by its own thread in a run. */
 struct runner {
   struct refsph_engine *e; /*!< the engine */
@@ -89,7 +78,6 @@ struct runner {
   double *r2;          /*!< pair loops: squared distances of one particle to a cache */
   int *cand;           /*!< pair loops: the cache entries within reach of it */
   int *group;          /*!< gathers: the particles of the list, by group (runner_groups) */
-  struct runner_terms terms; /*!< pair loops: the pair quantities of those entries */
   int scratch_cap;     /*!< capacity of the arrays above */
   int h_iterations;    /*!< most re-summations of an h solve in this run */
 };
@@ -159,24 +147,6 @@ static inline int runner_candidates(const struct cell_geom *g, const struct cach
   }
   return n;
 }
-
-/**
- * @brief The density pass: for the @p n candidates @p cand of a particle with 1/H_i =
- * @p Hinv_i (squared distances @p r2 and 1/H_j @p Hinv, indexed by entry), r, 1/r and
- * the kernel at both radii, into @p t by candidate (runner_pairs.c).
- */
-void runner_density_pass(const struct kernel *k, int n, const int *restrict cand,
-                         const double *restrict r2, double Hinv_i, const double *restrict Hinv,
-                         struct runner_terms *t);
-/**
- * @brief The force pass: iact_force_pair of a particle at @p xi with velocity @p vi and
- * inputs @p fi against each of its @p n candidates @p cand in cache @p c (squared
- * distances @p r2 by entry), into @p t by candidate (runner_pairs.c).
- */
-void runner_force_pass(const struct kernel *k, const struct cell_geom *g, int wrap, int n,
-                       const int *restrict cand, const double *restrict r2,
-                       const struct cache *c, const double xi[3], const double vi[3],
-                       const struct force_in *fi, struct runner_terms *t);
 
 /** @brief Size the runner's scratch for cells of up to @p cap particles. @return 0 or ENOMEM */
 int runner_reserve(struct runner *r, int cap);

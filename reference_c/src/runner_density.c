@@ -104,8 +104,7 @@ static inline void runner_density_pair(const struct kernel *k, const struct cell
 
 /**
  * @brief Particle @p i of cache @p a against the entries [@p from, @p to) of cache @p b:
- * the entries within reach first (runner_candidates), their distances and kernels at
- * both radii (runner_density_pass, vectorised), then the sums of iact_density, in order.
+ * the entries within reach first (runner_candidates), then the pair terms, in order.
  */
 static inline void runner_density_row(struct runner *r, const struct cache *a, int i,
                                       struct cache *b, int from, int to, int wrap,
@@ -114,24 +113,9 @@ static inline void runner_density_row(struct runner *r, const struct cache *a, i
   const struct cell_geom *g = &r->e->s.geom;
   const int n = runner_candidates(g, b, from, to, a->x[i], a->y[i], a->z[i], a->H2[i], wrap,
                                   r->r2, r->cand);
-  const struct runner_terms *t = &r->terms;
-  runner_density_pass(k, n, r->cand, r->r2, a->Hinv[i], b->Hinv, &r->terms);
   for (int l = 0; l < n; l++) {
     const int j = r->cand[l];
-    const double dx[3] = {runner_sep(g, 0, a->x[i], b->x[j], wrap),
-                          runner_sep(g, 1, a->y[i], b->y[j], wrap),
-                          runner_sep(g, 2, a->z[i], b->z[j], wrap)};
-    const double dv[3] = {a->vx[i] - b->vx[j], a->vy[i] - b->vy[j], a->vz[i] - b->vz[j]};
-    /* iact_density with the kernels of the pass: i gains j's term if r² < H_i², j i's. */
-    if (r->r2[j] < a->H2[i])
-      iact_density_sums(k, t->qi[l], t->wi[l], t->dwi[l], t->r[l], t->rinv[l], dx, dv,
-                        b->m[j], ai);
-    if (r->r2[j] < b->H2[j]) {
-      const double mdx[3] = {-dx[0], -dx[1], -dx[2]};
-      const double mdv[3] = {-dv[0], -dv[1], -dv[2]};
-      iact_density_sums(k, t->qj[l], t->wj[l], t->dwj[l], t->r[l], t->rinv[l], mdx, mdv,
-                        a->m[i], &b->dacc[j]);
-    }
+    runner_density_pair_at(k, g, a, i, b, j, r->r2[j], wrap, ai);
   }
 }
 

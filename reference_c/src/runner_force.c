@@ -109,8 +109,7 @@ static inline void runner_force_pair(const struct kernel *k, const struct cell_g
 
 /**
  * @brief Particle @p i of cache @p a against the entries [@p from, @p to) of cache @p b:
- * the entries within reach first (runner_candidates), their pair quantities
- * (runner_force_pass, vectorised), then both sides' terms (iact_force_apply), in order.
+ * the entries within reach first (runner_candidates), then the pair terms, in order.
  */
 static inline void runner_force_row(struct runner *r, struct cache *a, int i, struct cache *b,
                                     int from, int to, int wrap, struct force_acc *ai) {
@@ -118,22 +117,9 @@ static inline void runner_force_row(struct runner *r, struct cache *a, int i, st
   const struct cell_geom *g = &r->e->s.geom;
   const int n = runner_candidates(g, b, from, to, a->x[i], a->y[i], a->z[i], a->H2[i], wrap,
                                   r->r2, r->cand);
-  const double xi[3] = {a->x[i], a->y[i], a->z[i]}, vi[3] = {a->vx[i], a->vy[i], a->vz[i]};
-  runner_force_pass(k, g, wrap, n, r->cand, r->r2, b, xi, vi, &a->fin[i], &r->terms);
-  const struct runner_terms *t = &r->terms;
   for (int l = 0; l < n; l++) {
     const int j = r->cand[l];
-    if (r->r2[j] == 0.0) continue;
-    const double dx[3] = {runner_sep(g, 0, xi[0], b->x[j], wrap),
-                          runner_sep(g, 1, xi[1], b->y[j], wrap),
-                          runner_sep(g, 2, xi[2], b->z[j], wrap)};
-    const struct force_pair fp = {.r = t->r[l], .rinv = t->rinv[l], .wij = t->wij[l],
-                                  .acc = t->acc[l], .visc = t->visc[l], .vsig = t->vsig[l],
-                                  .Wi = t->Wi[l], .Wj = t->Wj[l], .fij = t->fij[l],
-                                  .fji = t->fji[l]};
-    iact_force_apply(&fp, dx, &a->fin[i], &b->fin[j], ai, &b->facc[j]);
-    runner_force_ngb_bin(ai, b->bin[j]);
-    runner_force_ngb_bin(&b->facc[j], a->bin[i]);
+    runner_force_pair_at(k, g, a, i, b, j, r->r2[j], wrap, ai);
   }
 }
 
