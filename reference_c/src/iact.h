@@ -13,6 +13,7 @@
 
 #include <math.h>
 
+#include "fminmax.h"
 #include "kernel.h"
 #include "part.h"
 
@@ -140,7 +141,7 @@ static inline void iact_force_pair(const struct kernel *k, double r2, const doub
   const double fij = 1.0 - pi->f * pj->minv;  /* 1 − f_i/m_j */
   const double fji = 1.0 - pj->f * pi->minv;  /* 1 − f_j/m_i */
   const double wij = dv[0] * dx[0] + dv[1] * dx[1] + dv[2] * dx[2];
-  const double mu = fmin(wij, 0.0) * rinv;
+  const double mu = refsph_fmin(wij, 0.0) * rinv;
   const double vsig = pi->c + pj->c - 3.0 * mu;
   const double Pi = -0.25 * vsig * (pi->B + pj->B) * mu / ((pi->rho + pj->rho) / 2.0);
   const double visc = 0.5 * Pi * (fij * Wi + fji * Wj) * rinv;
@@ -168,7 +169,7 @@ static inline void iact_force_apply_i(const struct force_pair *fp, const double 
   ai->u_dt += pj->m * (fp->fij * pi->P_over_rho2 * fp->wij * fp->Wi * fp->rinv +
                        0.5 * fp->visc * fp->wij);
   ai->h_dt -= pj->m * (fp->wij * fp->rinv) * pj->rhoinv * fp->fij * fp->Wi;
-  ai->v_sig = fmax(ai->v_sig, fp->vsig);
+  ai->v_sig = refsph_fmax(ai->v_sig, fp->vsig);
 }
 
 /** @brief Nonsym force: i's terms only (deterministic gather). */

@@ -65,6 +65,45 @@ void runner_box_of(const struct refsph_engine *e, const int *list, int n, struct
   box->h_max = h_max;
 }
 
+int runner_groups(const struct refsph_engine *e, const int *list, int n, int *out,
+                  int start[RUNNER_MAX_GROUPS + 1]) {
+  start[0] = 0;
+  if (n < RUNNER_GROUP_MIN) {
+    for (int l = 0; l < n; l++) out[l] = list[l];
+    start[1] = n;
+    return 1;
+  }
+  struct cell box;
+  runner_box_of(e, list, n, &box);
+  double mid[3];
+  for (int a = 0; a < 3; a++) mid[a] = box.loc[a] + 0.5 * box.width[a];
+  /* Octant o (bit a: upper half along axis a), a counting sort that keeps list order. */
+  int count[RUNNER_MAX_GROUPS] = {0};
+  for (int l = 0; l < n; l++) {
+    const double *x = e->s.parts[list[l]].x;
+    int o = 0;
+    for (int a = 0; a < e->s.geom.dim; a++) o |= (x[a] >= mid[a]) << a;
+    count[o]++;
+  }
+  int ng = 0, pos[RUNNER_MAX_GROUPS];
+  for (int o = 0, at = 0; o < RUNNER_MAX_GROUPS; o++) {
+    pos[o] = at;
+    at += count[o];
+  }
+  for (int l = 0; l < n; l++) {
+    const double *x = e->s.parts[list[l]].x;
+    int o = 0;
+    for (int a = 0; a < e->s.geom.dim; a++) o |= (x[a] >= mid[a]) << a;
+    out[pos[o]++] = list[l];
+  }
+  for (int o = 0, at = 0; o < RUNNER_MAX_GROUPS; o++) {
+    if (count[o] == 0) continue;
+    at += count[o];
+    start[++ng] = at;
+  }
+  return ng;
+}
+
 void runner_active_box(const struct refsph_engine *e, const struct cell *other,
                        struct cell *box, double *reach) {
   memset(box, 0, sizeof *box);
@@ -75,6 +114,20 @@ void runner_active_box(const struct refsph_engine *e, const struct cell *other,
     box->width[a] = other->act_hi[a] - other->act_lo[a];
   }
   *reach = e->kernel.gamma * other->h_max;
+}
+
+void runner_pair_setup(const struct refsph_engine *e, const struct cell *ci,
+                       const struct cell *cj, struct runner_pair_setup *ps) {
+  ps->reach_i = ps->reach_j = 0.0;
+  ps->act_ci = ps->act_cj = NULL;
+  if (e->bins) {
+    runner_active_box(e, ci, &ps->act_i, &ps->reach_i);
+    runner_active_box(e, cj, &ps->act_j, &ps->reach_j);
+    ps->act_ci = &ps->act_i;
+    ps->act_cj = &ps->act_j;
+  }
+  runner_frame_of(e, ci, cj, &ps->f);
+  ps->wrap = !ps->f.ok;
 }
 
 void runner_frame_of(const struct refsph_engine *e, const struct cell *a, const struct cell *b,
@@ -143,9 +196,8 @@ static int runner_cache_init(struct cache *c, int cap) {
   return REFSPH_OK;
 }
 
-int runner_reserve(struct runner *r, int cap) {
-  if (cap <= r->scratch_cap) return REFSPH_OK;
-  const size_t n = (size_t)cap;
+/** @brief Free the runner's scratch arrays (not the caches) and zero their pointers. */
+static void runner_scratch_free(struct runner *r) {
   free(r->list);
   free(r->list_wide);
   free(r->left);
@@ -154,17 +206,31 @@ int runner_reserve(struct runner *r, int cap) {
   free(r->facc);
   free(r->r2);
   free(r->cand);
+  free(r->group);
   free(r->reach);
   free(r->H2);
   free(r->Hinv);
   free(r->resum);
+  r->r2 = r->reach = r->H2 = r->Hinv = NULL;
+  r->cand = r->resum = r->group = NULL;
+  r->list = r->list_wide = NULL;
+  r->left = r->right = NULL;
+  r->fin = NULL;
+  r->facc = NULL;
   r->scratch_cap = 0;
+}
+
+int runner_reserve(struct runner *r, int cap) {
+  if (cap <= r->scratch_cap) return REFSPH_OK;
+  const size_t n = (size_t)cap;
+  runner_scratch_free(r);
   r->reach = malloc(n * sizeof *r->reach);
   r->H2 = malloc(n * sizeof *r->H2);
   r->Hinv = malloc(n * sizeof *r->Hinv);
   r->resum = calloc(n, sizeof *r->resum);
   r->r2 = malloc(n * sizeof *r->r2);
   r->cand = malloc(n * sizeof *r->cand);
+  r->group = malloc(n * sizeof *r->group);
   r->list = malloc(n * sizeof *r->list);
   r->list_wide = malloc(n * sizeof *r->list_wide);
   r->left = malloc(n * sizeof *r->left);
@@ -172,7 +238,7 @@ int runner_reserve(struct runner *r, int cap) {
   r->fin = malloc(n * sizeof *r->fin);
   r->facc = malloc(n * sizeof *r->facc);
   if (!r->list || !r->list_wide || !r->left || !r->right || !r->fin || !r->facc || !r->r2 ||
-      !r->cand || !r->reach || !r->H2 || !r->Hinv || !r->resum)
+      !r->cand || !r->group || !r->reach || !r->H2 || !r->Hinv || !r->resum)
     goto fail;
   if (runner_cache_init(&r->ci, cap) != REFSPH_OK) goto fail;
   if (runner_cache_init(&r->cj, cap) != REFSPH_OK) goto fail;
@@ -188,28 +254,10 @@ void runner_clean(struct runner *r) {
   if (r == NULL) return;
   runner_cache_clean(&r->ci);
   runner_cache_clean(&r->cj);
-  free(r->list);
-  free(r->list_wide);
-  free(r->left);
-  free(r->right);
-  free(r->fin);
-  free(r->facc);
-  free(r->r2);
-  free(r->cand);
-  free(r->reach);
-  free(r->H2);
-  free(r->Hinv);
-  free(r->resum);
+  runner_scratch_free(r);
   free(r->ngb);
-  r->r2 = r->reach = r->H2 = r->Hinv = NULL;
-  r->cand = r->resum = NULL;
   r->ngb = NULL;
   r->nngb = r->ngb_cap = 0;
-  r->list = r->list_wide = NULL;
-  r->left = r->right = NULL;
-  r->fin = NULL;
-  r->facc = NULL;
-  r->scratch_cap = 0;
 }
 
 void runner_run_task(void *ctx, int runner, struct task *t) {

@@ -77,6 +77,7 @@ struct runner {
   int ngb_failed;      /*!< 1 if the candidates did not fit in memory (gather again) */
   double *r2;          /*!< pair loops: squared distances of one particle to a cache */
   int *cand;           /*!< pair loops: the cache entries within reach of it */
+  int *group;          /*!< gathers: the particles of the list, by group (runner_groups) */
   int scratch_cap;     /*!< capacity of the arrays above */
   int h_iterations;    /*!< most re-summations of an h solve in this run */
 };
@@ -196,6 +197,40 @@ void runner_active_box(const struct refsph_engine *e, const struct cell *other,
                        struct cell *box, double *reach);
 
 void runner_box_of(const struct refsph_engine *e, const int *list, int n, struct cell *box);
+
+/** What a pair loop over two leaves sets up before it fills its caches. */
+struct runner_pair_setup {
+  struct cell act_i, act_j;  /*!< bins: the active boxes of ci and cj (runner_active_box) */
+  double reach_i, reach_j;   /*!< bins: their reaches */
+  const struct cell *act_ci, *act_cj; /*!< &act_i, &act_j with bins, else NULL */
+  struct runner_frame f;     /*!< the frame of the two leaves */
+  int wrap;                  /*!< !f.ok: the loops wrap every separation */
+};
+
+/**
+ * @brief The shared prologue of the density and force pair loops over leaves @p ci and
+ * @p cj: with bins, each side's active box (a side keeps only the inactive particles
+ * near the other's active ones), and the frame of the pair.
+ */
+void runner_pair_setup(const struct refsph_engine *e, const struct cell *ci,
+                       const struct cell *cj, struct runner_pair_setup *ps);
+
+/** Most groups of runner_groups (the octants of a box). */
+#define RUNNER_MAX_GROUPS 8
+/** Lists shorter than this stay one group. */
+#define RUNNER_GROUP_MIN 32
+
+/**
+ * @brief The gathers' groups: @p list (indices into space.parts) split by the octants
+ * of its particles' bounding box, each group in list order, into @p out; group g is
+ * out[start[g] .. start[g+1]). A gather prunes the neighbour leaves with each group's
+ * box instead of the whole task cell's, so a particle scans fewer cached candidates;
+ * each particle's sums are the same terms in the same order (only entries out of its
+ * reach are dropped), so the results do not depend on the grouping.
+ * @return the number of groups (1 for a list shorter than RUNNER_GROUP_MIN)
+ */
+int runner_groups(const struct refsph_engine *e, const int *list, int n, int *out,
+                  int start[RUNNER_MAX_GROUPS + 1]);
 
 /* Density loop (runner_density.c). */
 /** @brief Symmetric density sums within cell @p c (recursing into its children). */

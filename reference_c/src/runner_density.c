@@ -30,7 +30,8 @@ static void runner_density_add(struct part *p, const struct part_density *a) {
  * @brief Copy the particles of @p cell that may interact with box @p other into @p c:
  * those within max(own H, @p reach) + @p grow of it (all if other is NULL).
  * @param own_h 0 for a gather, which must not read the h of the cached particles
- * (their cell's ghost may be changing it): they are kept if within reach + grow
+ * (their cell's ghost may be changing it): they are kept if within reach + grow, with
+ * H² = 0 and no 1/H, activity or accumulators (the gathers' sums are the particle's)
  * @param act bins pair leaves: the other side's active box (runner_active_box) and
  * its reach @p act_reach, or NULL: an inactive particle meets only active ones, so
  * one beyond it is left out (it would add to no kept sum; the order is unchanged)
@@ -49,12 +50,12 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
     const struct part *p = &parts[i];
     const double H = own_h ? gamma * p->h : 0.0;
     if (other != NULL &&
-        !cell_within(cell_point_dist2(&e->s.geom, other, p->x), fmax(H, reach) + grow))
+        !cell_within(cell_point_dist2(&e->s.geom, other, p->x), refsph_fmax(H, reach) + grow))
       continue;
     const int active = engine_part_active(e, p);
     if (act != NULL && !active &&
         (act_reach < 0.0 ||
-         !cell_within(cell_point_dist2(&e->s.geom, act, p->x), fmax(H, act_reach))))
+         !cell_within(cell_point_dist2(&e->s.geom, act, p->x), refsph_fmax(H, act_reach))))
       continue;
     c->idx[n] = (int)cell->offset + i;
     c->x[n] = runner_frame_x(f, g, 0, p->x[0]);
@@ -65,10 +66,12 @@ static void runner_cache_density(const struct refsph_engine *e, struct cache *c,
     c->vz[n] = p->v_pred[2];
     c->m[n] = p->m;
     c->H2[n] = H * H;
-    c->Hinv[n] = own_h ? 1.0 / H : 0.0;
-    c->active[n] = active;
-    if (active) c->act[nact++] = n;
-    runner_density_zero(&c->dacc[n]);
+    if (own_h) {  /* a pair loop's: a gather has no sums in the cache */
+      c->Hinv[n] = 1.0 / H;
+      c->active[n] = active;
+      if (active) c->act[nact++] = n;
+      runner_density_zero(&c->dacc[n]);
+    }
     n++;
   }
   c->n = n;
@@ -156,24 +159,14 @@ static void runner_dopair_density_leaf(struct runner *r, const struct cell *ci,
   const struct cell_geom *g = &e->s.geom;
   const double gamma = k->gamma;
   struct cache *a = &r->ci, *b = &r->cj;
-  /* Bins: each side keeps only the inactive particles near the other's active ones. */
-  struct cell act_i, act_j;
-  double reach_i = 0.0, reach_j = 0.0;
-  const struct cell *act_ci = NULL, *act_cj = NULL;
-  if (e->bins) {
-    runner_active_box(e, ci, &act_i, &reach_i);
-    runner_active_box(e, cj, &act_j, &reach_j);
-    act_ci = &act_i;
-    act_cj = &act_j;
-  }
-  struct runner_frame f;
-  runner_frame_of(e, ci, cj, &f);
-  const int wrap = !f.ok;
-  runner_cache_density(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, 1,
-                       act_cj, reach_j, &f);
+  struct runner_pair_setup ps;
+  runner_pair_setup(e, ci, cj, &ps);
+  const int wrap = ps.wrap;
+  runner_cache_density(e, a, ci, cj, gamma * cj->h_max, cj->dx_max, 1, ps.act_cj, ps.reach_j,
+                       &ps.f);
   if (a->n == 0) return;
-  runner_cache_density(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, 1,
-                       act_ci, reach_i, &f);
+  runner_cache_density(e, b, cj, ci, gamma * ci->h_max, ci->dx_max, 1, ps.act_ci, ps.reach_i,
+                       &ps.f);
   if (b->n == 0) return;
   /* Only pairs with an active particle count: an inactive i meets only b's active j
    * (b->act), in the same order as the full double loop (see the self loop). */
@@ -289,25 +282,30 @@ void runner_gather_density(struct runner *r, int tc, const int *list, int n, int
   const struct refsph_engine *e = r->e;
   const struct kernel *k = &e->kernel;
   const size_t first = e->s.cells[tc].offset;
-  double H_max = 0.0;
   for (int l = 0; l < n; l++) {
     struct part *p = &e->s.parts[list[l]];
     hydro_init_part(p);
     iact_density_self(k, p->m, &p->density);
-    H_max = fmax(H_max, record ? r->reach[(size_t)list[l] - first] : k->gamma * p->h);
   }
-  const struct cell *tcell = &e->s.cells[tc];
-  /* Bins: a few active particles of a cell need only the neighbours around them. The
-   * box of their current positions (no drift margin) stands in for the cell's: it
-   * prunes more and never drops a neighbour, so the sums are the same. */
-  struct cell around;
-  if (e->bins && n > 0) {
-    runner_box_of(e, list, n, &around);
-    tcell = &around;
-  }
+  /* By group (runner_groups), each pruned with the box of its particles' current
+   * positions (no drift margin: it prunes more than the cell's box and never drops a
+   * neighbour; with bins, the few active particles of a cell need only the neighbours
+   * around them), so the sums are the same. */
+  int start[RUNNER_MAX_GROUPS + 1];
+  const int ng = runner_groups(e, list, n, r->group, start);
   const int slot = e->tcell_slot[tc];
-  for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
-    runner_gather_density_rec(r, tcell, e->ngb[q], list, n, H_max, first, record);
+  for (int gi = 0; gi < ng; gi++) {
+    const int *sub = r->group + start[gi];
+    const int m = start[gi + 1] - start[gi];
+    double H_max = 0.0;
+    for (int l = 0; l < m; l++)
+      H_max = fmax(H_max, record ? r->reach[(size_t)sub[l] - first]
+                                 : k->gamma * e->s.parts[sub[l]].h);
+    struct cell around;
+    runner_box_of(e, sub, m, &around);
+    for (int q = e->ngb_offset[slot]; q < e->ngb_offset[slot + 1]; q++)
+      runner_gather_density_rec(r, &around, e->ngb[q], sub, m, H_max, first, record);
+  }
 }
 
 void runner_density_from_ngb(struct runner *r, size_t first, const int *list, int n) {
