@@ -262,8 +262,8 @@ def worker_main(root: str, case: str, threads: int, mode: str, integrator: str,
             done = last
         cpu = time.process_time() - cpu0
         st = eng.stats()
-        print(json.dumps({"wall": st["wall"], "cpu": cpu, "done": done, "h_iterations": st["h_iterations"],
-                          "rebuilt": bool(st["rebuilt"]),
+        print(json.dumps({"wall": st["wall"], "cpu": cpu, "done": done,
+                          "h_iterations": st["h_iterations"], "rebuilt": bool(st["rebuilt"]),
                           "updates": int(st.get("nactive", state.n)), "ntasks": st["ntasks"]}),
               flush=True)
     eng.close()
@@ -294,7 +294,8 @@ def compare_steps(base, new, case, mode, threads, steps) -> dict:
     med = {k: statistics.median(v) for k, v in walls.items()}
     cpu = {k: statistics.median(v) for k, v in cpus.items()}
     return {"baseline_cpu_s": cpu["baseline"], "new_cpu_s": cpu["new"],
-            "cpu_ratio": cpu["new"] / cpu["baseline"], "case": case, "mode": mode, "threads": threads, "n": wn.hello["n"],
+            "cpu_ratio": cpu["new"] / cpu["baseline"], "case": case, "mode": mode,
+            "threads": threads, "n": wn.hello["n"],
             "steps": steps, "baseline_s": med["baseline"], "new_s": med["new"],
             "ratio": med["new"] / med["baseline"], "walls": walls, "h_iterations": hit}
 
