@@ -36,7 +36,14 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from jaxsph.compilation import release_compiled_programs  # noqa: E402
-from jaxsph.oracle.state import KERNELS, PARAM_DEFAULTS, Params, State  # noqa: E402
+from jaxsph.oracle.state import (  # noqa: E402
+    DERIVED_FIELDS,
+    KERNELS,
+    PARAM_DEFAULTS,
+    PARTICLE_FIELDS,
+    Params,
+    State,
+)
 
 
 @pytest.fixture(autouse=True)
@@ -253,3 +260,23 @@ def pytest_runtest_makereport(item, call):
     if any(word in reason for word in _NEEDS_C) and not hasattr(rep, "wasxfail"):
         rep.outcome = "failed"
         rep.longrepr = f"CI=true: a test that needs the C engine was skipped: {reason}"
+
+
+def distinct_state(n=30, dim=3, seed=0, derived=True):
+    """A valid state with every field set to distinct values (the I/O tests' state)."""
+    rng = np.random.default_rng(seed)
+    box = np.array([1.0, 0.5, 2.0])
+    x = rng.random((n, 3)) * box
+    v = rng.normal(size=(n, 3))
+    x[:, dim:] = 0.0
+    v[:, dim:] = 0.0
+    fields = {}
+    if derived:
+        for name in DERIVED_FIELDS:
+            shape = (n,) + PARTICLE_FIELDS[name][0]
+            fields[name] = rng.random(shape) + 0.1
+    ids = rng.permutation(10 * n)[:n].astype(np.int64) + 1
+    state = State.from_arrays(x, v, rng.random(n) + 0.5, rng.random(n) * 0.05 + 0.01,
+                              rng.random(n) * 3, id=ids, t=0.125, **fields)
+    state = state.replace(dt=jnp.asarray(3.5e-4), error=jnp.asarray(4, dtype=jnp.int32))
+    return state, Params(dim=dim, box=tuple(box), alpha=0.5, h_max=0.2)
